@@ -1,0 +1,68 @@
+"""ASMC baseline of the thesis: Plestan et al. (2010), eqs. ``u_plestan`` and ``plestan_law``.
+
+    tau = -K sat(s)                                         eq. (u_plestan), sgn -> sat
+    K'  = Kbar |s| sgn(|s| - eps)   if K >= mu              eq. (plestan_law)
+          mu                        if K <  mu
+
+``floor="rate"`` (default) is the law as written: below mu, K grows at the rate
+mu (0.01/s), so from the thesis's K(0) = 0.001 the loop is nearly open for the
+first second. ``floor="clamp"`` reads mu as a floor instead: K follows the first
+branch from t = 0 and is clipped at mu, K <- max(K + dt Kbar |s| sgn(|s| - eps), mu).
+
+"For parity" the surface is the chapter-2 filtered error, s = r = e' + lambda e,
+and the signum is replaced by the boundary layer sat() with eps = 0.1 (thesis).
+K is integrated with forward Euler at the controller period.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+from controller_node.base import ControlLaw, sat, sgn, tracking_error
+from sbw.signals import Measurement, Reference
+
+
+@dataclass(frozen=True, slots=True)
+class AsmcParams:
+    lambda_: float = 100.0  # 1/s, surface r = e' + lambda e (same as the proposed law)
+    k_bar: float = 1.0  # adaptation rate Kbar
+    mu: float = 0.01  # lower gain / floor rate mu
+    epsilon: float = 0.1  # boundary layer, and threshold of the adaptation
+    k_initial: float = 0.001  # K(0)
+    floor: Literal["rate", "clamp"] = "rate"
+
+    def __post_init__(self) -> None:
+        if self.floor not in ("rate", "clamp"):
+            raise ValueError(f"asmc: floor must be 'rate' or 'clamp', got {self.floor!r}")
+        for name in ("lambda_", "k_bar", "mu", "epsilon", "k_initial"):
+            if getattr(self, name) <= 0.0:
+                raise ValueError(f"asmc: {name} must be positive, got {getattr(self, name)}")
+
+
+class AsmcController(ControlLaw):
+    name = "asmc"
+
+    def __init__(self, params: AsmcParams | None = None, torque_limit_nm: float | None = None) -> None:
+        super().__init__(torque_limit_nm)
+        self.params = params or AsmcParams()
+        self.reset()
+
+    def reset(self) -> None:
+        self.k = self.params.k_initial
+
+    def gains(self) -> dict[str, float]:
+        return {"K": self.k}
+
+    def _law(self, measurement: Measurement, reference: Reference, dt: float) -> tuple[float, float]:
+        p = self.params
+        e, e_dot, _ = tracking_error(measurement, reference)
+        s = e_dot + p.lambda_ * e
+        torque = -self.k * sat(s, p.epsilon)  # eq. (u_plestan)
+        abs_s = abs(s)
+        k_dot = p.k_bar * abs_s * sgn(abs_s - p.epsilon)  # eq. (plestan_law), K >= mu
+        if p.floor == "clamp":
+            self.k = max(self.k + dt * k_dot, p.mu)
+        else:
+            self.k += dt * (k_dot if self.k >= p.mu else p.mu)
+        return torque, s

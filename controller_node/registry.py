@@ -1,0 +1,88 @@
+"""Controllers by name, with typed gain overrides: the one factory used by ``sim``, the node and the CLI."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Mapping
+from typing import Any
+
+from controller_node.adaptive import AdaptiveController, AdaptiveParams
+from controller_node.artdc import ArolcController, ArtdcController, ArtdcParams
+from controller_node.asmc import AsmcController, AsmcParams
+from controller_node.base import ControlLaw
+from controller_node.pid import PidController, PidParams
+
+CONTROLLERS: dict[str, tuple[Callable[..., ControlLaw], type]] = {
+    "adaptive": (AdaptiveController, AdaptiveParams),
+    "asmc": (AsmcController, AsmcParams),
+    "artdc": (ArtdcController, ArtdcParams),
+    "arolc": (ArolcController, ArtdcParams),
+    "pid": (PidController, PidParams),
+}
+
+
+def controller_names() -> list[str]:
+    return list(CONTROLLERS)
+
+
+def gain_names(controller: str) -> list[str]:
+    """Tunable numeric parameters of a controller (the fields of its params dataclass)."""
+    _, params_type = _lookup(controller)
+    return [f.name for f in dataclasses.fields(params_type) if f.type in ("float", float)]
+
+
+def default_params(controller: str) -> Any:
+    _, params_type = _lookup(controller)
+    return params_type()
+
+
+Override = float | bool | str
+
+
+def make_params(controller: str, overrides: Mapping[str, Override] | None = None) -> Any:
+    """The controller's params dataclass with ``overrides`` applied.
+
+    Values are coerced to the field's type (so "50" from a command line works);
+    an unknown name or a value of the wrong kind raises ValueError.
+    """
+    _, params_type = _lookup(controller)
+    fields = {f.name: f.type for f in dataclasses.fields(params_type)}
+    overrides = dict(overrides or {})
+    unknown = sorted(set(overrides) - set(fields))
+    if unknown:
+        raise ValueError(f"{controller}: unknown parameter(s) {', '.join(unknown)}; known: {', '.join(fields)}")
+    return params_type(**{name: _coerce(name, fields[name], value) for name, value in overrides.items()})
+
+
+def _coerce(name: str, annotation: object, value: Override) -> Override:
+    kind = str(annotation)
+    if kind in ("float", str(float)):
+        if isinstance(value, bool):
+            raise ValueError(f"{name} takes a number, got {value!r}")
+        try:
+            return float(value)
+        except ValueError:
+            raise ValueError(f"{name} takes a number, got {value!r}") from None
+    if kind in ("bool", str(bool)):
+        if isinstance(value, bool):
+            return value
+        if str(value).lower() in ("true", "1", "yes", "on"):
+            return True
+        if str(value).lower() in ("false", "0", "no", "off"):
+            return False
+        raise ValueError(f"{name} takes true or false, got {value!r}")
+    return str(value)
+
+
+def make_controller(
+    controller: str, overrides: Mapping[str, Override] | None = None, torque_limit_nm: float | None = None
+) -> ControlLaw:
+    factory, _ = _lookup(controller)
+    return factory(make_params(controller, overrides), torque_limit_nm=torque_limit_nm)
+
+
+def _lookup(controller: str) -> tuple[Callable[..., ControlLaw], type]:
+    try:
+        return CONTROLLERS[controller]
+    except KeyError:
+        raise ValueError(f"unknown controller {controller!r}; choose from {', '.join(CONTROLLERS)}") from None

@@ -1,0 +1,124 @@
+"""Hand-wheel reference profiles: th^d(t) with smooth first and second derivatives.
+
+Analytic profiles (sine, chirp, hold) give exact derivatives; non-smooth ones
+(step, recorded trace, a live slider) pass through ``ReferencePrefilter``.
+A profile is sampled at non-decreasing times ``sample(t) -> Reference``; the
+pre-filtered ones keep state and advance by the time since the last sample.
+Angles are pinion angles in rad.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+
+from handwheel_node.prefilter import PrefilterParams, ReferencePrefilter
+from sbw.signals import Reference
+
+
+class ReferenceProfile(Protocol):
+    def sample(self, t: float) -> Reference: ...
+
+    def reset(self) -> None: ...
+
+
+@dataclass(frozen=True, slots=True)
+class Sine:
+    """th^d = A sin(w t) + offset."""
+
+    amplitude: float = 1.0
+    omega: float = 1.0
+    offset: float = 0.0
+
+    def sample(self, t: float) -> Reference:
+        a, w = self.amplitude, self.omega
+        sin_wt, cos_wt = math.sin(w * t), math.cos(w * t)
+        return Reference(self.offset + a * sin_wt, a * w * cos_wt, -a * w * w * sin_wt)
+
+    def reset(self) -> None:
+        pass
+
+
+@dataclass(frozen=True, slots=True)
+class Hold:
+    """th^d = constant."""
+
+    angle: float = 0.0
+
+    def sample(self, t: float) -> Reference:
+        return Reference(self.angle)
+
+    def reset(self) -> None:
+        pass
+
+
+@dataclass(frozen=True, slots=True)
+class Chirp:
+    """th^d = A sin(phi(t)), phi = 2 pi (f0 t + (f1 - f0) t^2 / (2 T)): a linear sweep f0 -> f1 over T, then repeats."""
+
+    amplitude: float = 0.5
+    f0_hz: float = 0.1
+    f1_hz: float = 2.0
+    period_s: float = 20.0
+
+    def sample(self, t: float) -> Reference:
+        a, f0, k = self.amplitude, self.f0_hz, (self.f1_hz - self.f0_hz) / self.period_s
+        tau = math.fmod(t, self.period_s)
+        phase = 2.0 * math.pi * (f0 * tau + 0.5 * k * tau * tau)
+        rate = 2.0 * math.pi * (f0 + k * tau)  # phi'
+        rate_dot = 2.0 * math.pi * k  # phi''
+        s, c = math.sin(phase), math.cos(phase)
+        return Reference(a * s, a * rate * c, a * (rate_dot * c - rate * rate * s))
+
+    def reset(self) -> None:
+        pass
+
+
+class Prefiltered:
+    """A raw, possibly discontinuous target u(t) smoothed by the pre-filter."""
+
+    def __init__(self, target: Callable[[float], float], prefilter: PrefilterParams | None = None) -> None:
+        self.target = target
+        self._prefilter = ReferencePrefilter(prefilter, initial_angle=target(0.0))
+        self._t: float | None = None
+
+    def reset(self) -> None:
+        self._prefilter.reset(self.target(0.0))
+        self._t = None
+
+    def sample(self, t: float) -> Reference:
+        dt = 0.0 if self._t is None else t - self._t
+        if dt < 0.0:
+            raise ValueError(f"profile sampled backwards in time ({t} after {self._t})")
+        self._t = t
+        return self._prefilter.update(self.target(t), dt)
+
+
+def step(amplitude: float = 0.5, at_s: float = 1.0, prefilter: PrefilterParams | None = None) -> Prefiltered:
+    """A hand-wheel step of ``amplitude`` rad at ``at_s`` seconds, pre-filtered."""
+    return Prefiltered(lambda t: amplitude if t >= at_s else 0.0, prefilter)
+
+
+def load_trace(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """Two-column CSV (t in s, angle in rad; '#' comments) with increasing times."""
+    try:
+        data = np.loadtxt(path, delimiter=",", comments="#", ndmin=2)
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"cannot read trace {path}: {exc}") from None
+    if data.shape[1] != 2 or len(data) < 2:
+        raise ValueError(f"trace {path} needs two columns (t, value) and at least two rows")
+    times, values = data[:, 0], data[:, 1]
+    if not np.all(np.isfinite(data)) or np.any(np.diff(times) <= 0.0):
+        raise ValueError(f"trace {path}: times must be finite and strictly increasing")
+    return times, values
+
+
+def trace(path: str | Path, prefilter: PrefilterParams | None = None) -> Prefiltered:
+    """A recorded hand-wheel angle trace (linear interpolation, held at the ends), pre-filtered."""
+    times, angles = load_trace(path)
+    return Prefiltered(lambda t: float(np.interp(t, times, angles)), prefilter)

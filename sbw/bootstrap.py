@@ -1,0 +1,78 @@
+"""Set up a fresh machine and run: ``python3 -m sbw.bootstrap [demo|test|SBW ARGS...]``.
+
+Standard library only (it runs before anything is installed):
+  1. creates ``.venv`` beside the repository (once) and installs the project
+     with its test extras into it (again only when pyproject.toml changed);
+  2. ``test``: installs Debian's chromium for the browser tests when running
+     as root and it is missing, then runs pytest in the venv (exit status 5,
+     "no tests collected", is turned into a failure: an empty run proves nothing);
+  3. anything else: runs ``sbw`` in the venv with those arguments (default: ``demo``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import subprocess
+import sys
+import venv
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+VENV = ROOT / ".venv"
+STAMP = VENV / ".installed-pyproject"
+PYTEST_NO_TESTS = 5
+
+
+def venv_bin(name: str) -> Path:
+    return VENV / ("Scripts" if os.name == "nt" else "bin") / name
+
+
+def log(message: str) -> None:
+    print(f"[bootstrap] {message}", file=sys.stderr, flush=True)
+
+
+def ensure_venv() -> None:
+    if not venv_bin("python").exists():
+        log(f"creating {VENV}")
+        venv.create(VENV, with_pip=True)
+    digest = hashlib.sha256((ROOT / "pyproject.toml").read_bytes()).hexdigest()
+    if STAMP.exists() and STAMP.read_text() == digest:
+        return
+    log("installing the project and its test tools into the venv")
+    pip = [str(venv_bin("python")), "-m", "pip", "--disable-pip-version-check", "-q"]
+    subprocess.run([*pip, "install", "-e", f"{ROOT}[test]"], check=True)
+    STAMP.write_text(digest)
+
+
+def ensure_chromium() -> None:
+    if shutil.which("chromium") or Path("/usr/bin/chromium").exists():
+        return
+    if os.geteuid() != 0 or not shutil.which("apt-get"):
+        log("chromium missing and not root: the browser tests will skip")
+        return
+    log("installing Debian chromium for the browser tests")
+    env = {**os.environ, "DEBIAN_FRONTEND": "noninteractive"}
+    subprocess.run(["apt-get", "update", "-qq"], check=True, env=env)
+    subprocess.run(["apt-get", "install", "-y", "-qq", "chromium"], check=True, env=env)
+
+
+def run_tests(pytest_args: list[str]) -> int:
+    ensure_chromium()
+    code = subprocess.run([str(venv_bin("python")), "-m", "pytest", *pytest_args], cwd=ROOT).returncode
+    if code == PYTEST_NO_TESTS:
+        log("pytest collected no tests: treating that as a failure")
+        return 1
+    return code
+
+
+def main(argv: list[str]) -> int:
+    ensure_venv()
+    if argv[:1] == ["test"]:
+        return run_tests(argv[1:])
+    return subprocess.run([str(venv_bin("sbw")), *(argv or ["demo"])], cwd=ROOT).returncode
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

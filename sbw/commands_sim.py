@@ -1,0 +1,243 @@
+"""``sbw sim``: offline runs: the thesis experiments (thesis-ch2, thesis-ch3) and single runs (run)."""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Sequence
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+from sbw.cli import UsageError, emit
+from sbw.progress import ProgressBar
+
+CH2_NOTES = {
+    "trajectory": "th^d = sin(t) rad: chapter 2 says only 'sinusoidal steering'; chapter 3 states sin(t)",
+    "duration": "20 s: not stated in the thesis",
+    "step": "controller ZOH at 1 ms, plant RK4 in 4 sub-steps; the thesis does not state its solver",
+    "asmc_mu_branch": "plestan_law as written: K' = mu while K < mu (so K(0)=0.001 grows slowly for ~1 s)",
+}
+CH3_NOTES = {
+    "trajectory": "th^d = sin(t) rad (thesis)",
+    "duration": "20 s: not stated in the thesis",
+    "delay_model": "h(t) = 0.02|sin(0.01 t)| on the command path (thesis), per-packet transport delay",
+    "g_hat": "g_hat^-1 = (1 + g_bar) J = 0.21 from g_bar = 0.5",
+    "f_hat": "-g_hat B_hat th', B_hat = 0.8",
+    "s_dot": "backward difference of s at the controller period",
+}
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    sim = sub.add_parser("sim", help="offline simulation (deterministic, no network)")
+    sim_sub = sim.add_subparsers(dest="sim_command", required=True, parser_class=type(sim))
+
+    for name, handler, helptext in (
+        ("thesis-ch2", run_thesis_ch2, "Table 2: ASMC vs proposed adaptive law (lambda=100, 50)"),
+        ("thesis-ch3", run_thesis_ch3, "chapter 3: Scenario 1 (AROLC) vs Scenario 2 (ARTDC) under h(t)"),
+    ):
+        p = sim_sub.add_parser(name, help=helptext)
+        p.add_argument("--duration", type=float, default=None, help="override the 20 s duration")
+        p.add_argument("--figures", type=Path, default=Path("results") / name, help="folder for the PNG figures")
+        p.add_argument("--no-figures", action="store_true", help="skip the figures")
+        if name == "thesis-ch2":
+            p.add_argument(
+                "--sensitivity", action="store_true", help="also run 10/20/50/100 s and the mu-as-floor ASMC reading"
+            )
+        p.add_argument("--json", action="store_true", help="print one JSON object")
+        p.set_defaults(handler=handler)
+
+    p = sim_sub.add_parser("run", help="one closed-loop run: A sin(w t) under a delay model")
+    p.add_argument("--controller", default="adaptive", help="adaptive, asmc, artdc, arolc or pid")
+    p.add_argument("--amplitude", type=float, default=1.0, help="A in rad (default 1)")
+    p.add_argument("--omega", type=float, default=1.0, help="w in rad/s (default 1)")
+    p.add_argument("--duration", type=float, default=20.0, help="seconds (default 20)")
+    p.add_argument("--dt", type=float, default=1e-3, help="controller period in s (default 0.001)")
+    p.add_argument("--substeps", type=int, default=4, help="plant RK4 sub-steps per controller period")
+    p.add_argument(
+        "--delay", default="none", help="command-path delay: none, const:S, thesis, jitter:LO:HI, trace:FILE"
+    )
+    p.add_argument("--sensor-delay", default="none", help="sensor-path delay, same forms as --delay")
+    p.add_argument("--sensor", choices=("exact", "encoder"), default="exact", help="exact state or encoder + Kalman")
+    p.add_argument("--torque-limit", type=float, default=None, help="actuator torque limit in Nm (default off)")
+    p.add_argument("--rate-limit", type=float, default=None, help="actuator slew limit in Nm/s (default off)")
+    p.add_argument("--stribeck", choices=("as_written", "signed"), default="as_written", help="friction form")
+    p.add_argument("--gain", action="append", default=[], metavar="NAME=VALUE", help="override a controller gain")
+    p.add_argument("--seed", type=int, default=0, help="seed of the encoder noise and jitter")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(handler=run_single)
+
+
+def parse_gains(items: Sequence[str]) -> dict[str, str]:
+    gains: dict[str, str] = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep or not name or not value:
+            raise UsageError(f"--gain takes NAME=VALUE, got {item!r}")
+        gains[name.strip()] = value.strip()
+    return gains
+
+
+def _run_all(specs: Sequence[Any], conditions: Any) -> list[Any]:
+    from sim.scenarios import run
+
+    outcomes = []
+    for spec in specs:
+        with ProgressBar(f"{spec.label:<28}") as bar:
+            outcomes.append(run(spec, conditions, bar))
+    return outcomes
+
+
+def run_thesis_ch2(args: argparse.Namespace) -> int:
+    from sim.report import assumptions, outcome_row, table_2_ordering
+    from sim.scenarios import ASMC_CLAMP, CH2_CONDITIONS, SENSITIVITY_DURATIONS_S, TABLE_2
+
+    conditions = _with_duration(CH2_CONDITIONS, args.duration)
+    asmc, p100, p50 = _run_all(TABLE_2, conditions)
+    payload: dict[str, Any] = {
+        "rows": [outcome_row(o, asmc) for o in (asmc, p100, p50)],
+        "assumptions": assumptions(conditions, CH2_NOTES),
+        "ordering": table_2_ordering(asmc, p100, p50),
+    }
+    if args.sensitivity:
+        payload["sensitivity"] = [
+            {"duration_s": duration, **outcome_row(o)}
+            for duration in SENSITIVITY_DURATIONS_S
+            for o in _run_all((*TABLE_2, ASMC_CLAMP), replace(conditions, duration_s=duration))
+        ]
+    if not args.no_figures:
+        from sim.figures import chapter_2_figures
+
+        payload["figures"] = [str(p) for p in chapter_2_figures(asmc, p100, p50, args.figures)]
+    emit(payload, args.json, _ch2_text)
+    return 0
+
+
+def run_thesis_ch3(args: argparse.Namespace) -> int:
+    from sim.report import assumptions, ch3_bounds, outcome_row
+    from sim.scenarios import CH3_CONDITIONS, CH3_RUNS
+
+    conditions = _with_duration(CH3_CONDITIONS, args.duration)
+    outcomes = _run_all(CH3_RUNS, conditions)
+    baselines = {o.spec.variant: o for o in outcomes if o.spec.controller == "arolc"}
+    payload: dict[str, Any] = {
+        "rows": [outcome_row(o, baselines[o.spec.variant]) for o in outcomes],
+        "assumptions": assumptions(conditions, CH3_NOTES),
+        "delay_bounds": ch3_bounds(outcomes),
+    }
+    if not args.no_figures:
+        from sim.figures import chapter_3_figures
+
+        payload["figures"] = [str(p) for p in chapter_3_figures(outcomes, args.figures)]
+    emit(payload, args.json, _ch3_text)
+    return 0
+
+
+def run_single(args: argparse.Namespace) -> int:
+    from controller_node.estimator import EstimatorParams, VelocityEstimator
+    from controller_node.registry import make_controller
+    from handwheel_node.profiles import Sine
+    from sim.closed_loop import ClosedLoop, SimConfig, simulate
+    from sim.delay import parse_delay
+    from wheel_node.actuator import Actuator, ActuatorLimits
+    from wheel_node.plant import PlantParams, SbwPlant
+    from wheel_node.sensor import Encoder, EncoderParams
+
+    config = SimConfig(args.duration, args.dt, args.substeps)
+    controller = make_controller(args.controller, parse_gains(args.gain))
+    encoder = Encoder(EncoderParams(seed=args.seed)) if args.sensor == "encoder" else None
+    loop = ClosedLoop(
+        plant=SbwPlant(PlantParams(stribeck=args.stribeck)),
+        controller=controller,
+        reference=Sine(args.amplitude, args.omega),
+        actuator=Actuator(ActuatorLimits(args.torque_limit, args.rate_limit)),
+        sensor=encoder,
+        estimator=VelocityEstimator(EstimatorParams()) if encoder is not None else None,
+        command_delay=parse_delay(args.delay, seed=args.seed),
+        sensor_delay=parse_delay(args.sensor_delay, seed=args.seed + 1),
+    )
+    with ProgressBar(f"sim {args.controller}") as bar:
+        result = simulate(loop, config, bar)
+    payload: dict[str, Any] = {
+        "controller": args.controller,
+        **result.metrics().as_dict(),
+        "diverged_at_s": result.diverged_at_s,
+        "final_gains": {name: float(values[-1]) for name, values in result.gains.items()},
+        "conditions": {
+            "amplitude_rad": args.amplitude,
+            "omega_rad_s": args.omega,
+            "duration_s": args.duration,
+            "dt_s": args.dt,
+            "delay": args.delay,
+            "sensor_delay": args.sensor_delay,
+            "sensor": args.sensor,
+            "torque_limit_nm": args.torque_limit,
+            "rate_limit_nm_s": args.rate_limit,
+            "stribeck": args.stribeck,
+            "gains": parse_gains(args.gain),
+        },
+    }
+    emit(payload, args.json, _run_text)
+    return 0
+
+
+def _with_duration(conditions: Any, duration: float | None) -> Any:
+    if duration is None:
+        return conditions
+    if duration <= 0.0:
+        raise UsageError(f"--duration must be positive, got {duration}")
+    return replace(conditions, duration_s=duration)
+
+
+def _diverged(row: dict[str, Any]) -> str:
+    return f"  DIVERGED at {row['diverged_at_s']:.2f} s" if row.get("diverged_at_s") else ""
+
+
+def _ch2_text(p: dict[str, Any]) -> str:
+    lines = ["Table 2 reproduced (thesis values in brackets, % = improvement over ASMC):", ""]
+    lines.append(f"{'controller':<24}{'RMS error (deg)':>28}{'RMS torque (Nm)':>30}")
+    for row in p["rows"]:
+        err = f"{row['rms_error_deg']:.3f} [{row['thesis_rms_error_deg']:.3f}]"
+        tau = f"{row['rms_torque_nm']:.3f} [{row['thesis_rms_torque_nm']:.3f}]"
+        if "error_improvement_pct" in row:
+            err += f" {row['error_improvement_pct']:+.1f}% [{row['thesis_error_improvement_pct']:+.1f}%]"
+            tau += f" {row['torque_improvement_pct']:+.1f}% [{row['thesis_torque_improvement_pct']:+.1f}%]"
+        lines.append(f"{row['label']:<24}{err:>28}{tau:>30}{_diverged(row)}")
+    lines += ["", "ordering checks:"] + [f"  {k}: {v}" for k, v in p["ordering"].items()]
+    for row in p.get("sensitivity", []):
+        lines.append(
+            f"  T={row['duration_s']:>5.0f} s  {row['label']:<24} "
+            f"{row['rms_error_deg']:8.3f} deg {row['rms_torque_nm']:8.3f} Nm{_diverged(row)}"
+        )
+    lines += ["", "assumptions:"] + [f"  {k}: {v}" for k, v in p["assumptions"].items()]
+    lines += [f"figure: {f}" for f in p.get("figures", [])]
+    return "\n".join(lines)
+
+
+def _ch3_text(p: dict[str, Any]) -> str:
+    lines = ["Chapter 3 under h(t) = 0.02|sin(0.01 t)| (% = improvement over Scenario 1 of the same variant):", ""]
+    lines.append(f"{'run':<30}{'RMS error (deg)':>24}{'RMS torque (Nm)':>24}{'max error (deg)':>18}")
+    for row in p["rows"]:
+        err = f"{row['rms_error_deg']:.3f}" + (
+            f" ({row['error_improvement_pct']:+.1f}%)" if "error_improvement_pct" in row else ""
+        )
+        tau = f"{row['rms_torque_nm']:.3f}" + (
+            f" ({row['torque_improvement_pct']:+.1f}%)" if "torque_improvement_pct" in row else ""
+        )
+        lines.append(f"{row['label']:<30}{err:>24}{tau:>24}{row['max_error_deg']:>18.3f}{_diverged(row)}")
+    lines += ["", "delay bounds of each variant's gains (Lemma 3.3 / eq. max2) vs the largest delay met:"]
+    for variant, b in p["delay_bounds"].items():
+        lines.append(
+            f"  {variant:<11} Omega={b['omega']:<5g} ARTDC {b['artdc_max_delay_s'] * 1e3:9.4f} ms  "
+            f"AROLC {b['arolc_max_delay_s'] * 1e3:9.4f} ms  met {b['max_delay_in_run_s'] * 1e3:.3f} ms"
+        )
+    lines += ["", "assumptions:"] + [f"  {k}: {v}" for k, v in p["assumptions"].items()]
+    lines += [f"figure: {f}" for f in p.get("figures", [])]
+    return "\n".join(lines)
+
+
+def _run_text(p: dict[str, Any]) -> str:
+    gains = ", ".join(f"{k}={v:.4g}" for k, v in p["final_gains"].items())
+    return (
+        f"{p['controller']}: RMS error {p['rms_error_deg']:.4f} deg, RMS torque {p['rms_torque_nm']:.4f} Nm, "
+        f"max error {p['max_error_deg']:.4f} deg{_diverged(p)}\nfinal gains: {gains}"
+    )

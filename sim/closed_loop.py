@@ -1,0 +1,201 @@
+"""Offline closed loop: plant, controller and reference joined by a virtual network.
+
+Fixed step and deterministic. Each controller period Ts (zero-order hold):
+  1. sense     the sensor samples the plant (exact th, th' or the encoder's th)
+               and sends it on the sensor delay line;
+  2. estimate  the newest delivered sample updates the Kalman estimator
+               (update(None) if nothing new arrived);
+  3. control   the law computes tau from the measurement and th^d(t);
+  4. actuate   tau is sent on the command delay line with the time of the
+               sample it answers; the plant advances Ts in ``plant_substeps``
+               RK4 sub-steps, each applying the newest delivered command
+               through the actuator limits.
+The recorded loop delay of a tick is (t - time of the sample the applied
+command was computed from), the quantity the wheel node measures live.
+No clock, no I/O: progress is reported through an optional callback.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from controller_node.base import ControlLaw
+from controller_node.estimator import VelocityEstimator
+from handwheel_node.profiles import ReferenceProfile
+from sbw.signals import Measurement
+from sim.delay import DelayModel, NoDelay
+from sim.metrics import TrackingMetrics, tracking_metrics
+from sim.network import DelayLine
+from wheel_node.actuator import Actuator
+from wheel_node.plant import SbwPlant
+from wheel_node.sensor import Encoder
+
+Progress = Callable[[float], None]
+
+
+@dataclass(frozen=True, slots=True)
+class SimConfig:
+    duration_s: float = 20.0
+    controller_period_s: float = 1e-3
+    plant_substeps: int = 4
+    divergence_velocity_rad_s: float = 1e4  # stop the run once |th'| exceeds this
+
+    def __post_init__(self) -> None:
+        if self.duration_s <= 0.0 or self.controller_period_s <= 0.0:
+            raise ValueError("duration and controller period must be positive")
+        if self.controller_period_s > self.duration_s:
+            raise ValueError("controller period exceeds the duration")
+        if self.plant_substeps < 1:
+            raise ValueError("plant_substeps must be >= 1")
+
+    @property
+    def ticks(self) -> int:
+        return int(round(self.duration_s / self.controller_period_s))
+
+
+@dataclass
+class ClosedLoop:
+    """The peers of one run; ``sensor=None`` means exact state feedback (the thesis's)."""
+
+    plant: SbwPlant
+    controller: ControlLaw
+    reference: ReferenceProfile
+    actuator: Actuator = field(default_factory=Actuator)
+    sensor: Encoder | None = None
+    estimator: VelocityEstimator | None = None
+    command_delay: DelayModel = field(default_factory=NoDelay)
+    sensor_delay: DelayModel = field(default_factory=NoDelay)
+
+    def __post_init__(self) -> None:
+        if self.sensor is not None and self.estimator is None:
+            raise ValueError("an encoder measures angle only: give an estimator for the velocity")
+
+
+@dataclass(frozen=True)
+class SimResult:
+    """Arrays sampled at the controller ticks t_k = k Ts (before the plant step of tick k)."""
+
+    time: np.ndarray
+    angle: np.ndarray  # true th
+    velocity: np.ndarray  # true th'
+    reference_angle: np.ndarray
+    reference_velocity: np.ndarray
+    sensor_angle: np.ndarray  # the newest delivered sensor sample (encoder reading or exact th)
+    measured_angle: np.ndarray  # what the controller used (the estimate with an estimator)
+    measured_velocity: np.ndarray
+    torque_command: np.ndarray
+    torque_applied: np.ndarray
+    surface: np.ndarray
+    saturated: np.ndarray
+    loop_delay_s: np.ndarray  # NaN before the first command arrives
+    gains: dict[str, np.ndarray]
+    diverged_at_s: float | None = None  # arrays end there when the loop blew up
+
+    def metrics(self) -> TrackingMetrics:
+        return tracking_metrics(self.angle, self.reference_angle, self.torque_applied)
+
+
+def simulate(loop: ClosedLoop, config: SimConfig | None = None, progress: Progress | None = None) -> SimResult:
+    config = config or SimConfig()
+    plant, controller, reference, actuator = loop.plant, loop.controller, loop.reference, loop.actuator
+    for part in (plant, controller, reference, actuator):
+        part.reset()
+    if loop.sensor is not None:
+        loop.sensor.reset()
+    if loop.estimator is not None:
+        loop.estimator.reset()
+    sensor_line: DelayLine[tuple[float, float]] = DelayLine(loop.sensor_delay)
+    command_line: DelayLine[tuple[float, float]] = DelayLine(loop.command_delay)
+
+    n, ts, substeps = config.ticks, config.controller_period_s, config.plant_substeps
+    h = ts / substeps
+    rec = {name: np.empty(n) for name in _RECORDED}
+    saturated = np.zeros(n, dtype=bool)
+    gains: dict[str, np.ndarray] = {}
+    report_every = max(1, n // 100)
+    last_sample_seq = 0
+    last_command = 0.0
+    limit = config.divergence_velocity_rad_s
+    diverged_at: float | None = None
+
+    for k in range(n):
+        t = k * ts
+        # 1. sense
+        if loop.sensor is None:
+            sensor_line.send(t, (plant.angle, plant.velocity))
+        else:
+            sensor_line.send(t, (loop.sensor.read(plant.angle), 0.0))
+        sample = sensor_line.receive(t)
+        ref = reference.sample(t)
+        # 2. estimate, 3. control
+        if sample is None:
+            measurement = None
+        elif loop.estimator is None:
+            measurement = Measurement(*sample.value)
+        else:
+            fresh = sample.sequence != last_sample_seq
+            angle_hat, velocity_hat = loop.estimator.step(sample.value[0] if fresh else None, ts, last_command)
+            measurement = Measurement(angle_hat, velocity_hat)
+        if measurement is not None:
+            last_sample_seq = sample.sequence
+            out = controller.step(measurement, ref, ts)
+            last_command = out.torque
+            command_line.send(t, (out.torque, sample.sent_at))
+            for name, value in out.diagnostics.gains.items():
+                if name not in gains:
+                    gains[name] = np.full(n, np.nan)
+                gains[name][k] = value
+            rec["surface"][k] = out.diagnostics.surface
+            saturated[k] = out.diagnostics.saturated
+        else:
+            rec["surface"][k] = np.nan
+        # record the state at t_k
+        rec["time"][k] = t
+        rec["angle"][k] = plant.angle
+        rec["velocity"][k] = plant.velocity
+        rec["reference_angle"][k] = ref.angle
+        rec["reference_velocity"][k] = ref.velocity
+        rec["sensor_angle"][k] = np.nan if sample is None else sample.value[0]
+        rec["measured_angle"][k] = np.nan if measurement is None else measurement.angle
+        rec["measured_velocity"][k] = np.nan if measurement is None else measurement.velocity
+        rec["torque_command"][k] = last_command
+        # 4. actuate
+        for j in range(substeps):
+            t_sub = t + j * h
+            delivered = command_line.receive(t_sub)
+            command = 0.0 if delivered is None else delivered.value[0]
+            torque = actuator.apply(command, h)
+            if j == 0:
+                rec["torque_applied"][k] = torque
+                rec["loop_delay_s"][k] = np.nan if delivered is None else t - delivered.value[1]
+            plant.step(t_sub, torque, h)
+        if not abs(plant.velocity) < limit:  # also catches NaN
+            diverged_at = t + ts
+            n = k + 1
+            break
+        if progress is not None and k % report_every == 0:
+            progress(k / n)
+    if progress is not None:
+        progress(1.0)
+    trimmed = {name: values[:n] for name, values in rec.items()}
+    gains = {name: values[:n] for name, values in gains.items()}
+    return SimResult(saturated=saturated[:n], gains=gains, diverged_at_s=diverged_at, **trimmed)
+
+
+_RECORDED = (
+    "time",
+    "angle",
+    "velocity",
+    "reference_angle",
+    "reference_velocity",
+    "sensor_angle",
+    "measured_angle",
+    "measured_velocity",
+    "torque_command",
+    "torque_applied",
+    "surface",
+    "loop_delay_s",
+)

@@ -1,0 +1,98 @@
+"""PNG figures of the thesis experiments (matplotlib, Agg backend; files only, no windows)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+from sim.scenarios import RunOutcome
+
+
+def _save(fig: plt.Figure, path: Path) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _tracking(outcomes: Sequence[RunOutcome], title: str, path: Path) -> Path:
+    """Desired vs actual angle (top) and tracking error (bottom), cf. thesis Figs. 2.3, 2.5, 3.1."""
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True)
+    first = outcomes[0].result
+    top.plot(first.time, np.degrees(first.reference_angle), "k--", lw=1.2, label="desired")
+    for o in outcomes:
+        r = o.result
+        top.plot(r.time, np.degrees(r.angle), lw=1.0, label=o.spec.label)
+        bottom.plot(r.time, np.degrees(r.angle - r.reference_angle), lw=1.0, label=o.spec.label)
+    top.set_ylabel("pinion angle (deg)")
+    top.set_title(title)
+    top.legend(loc="upper right", fontsize=8)
+    bottom.set_ylabel("error (deg)")
+    bottom.set_xlabel("time (s)")
+    bottom.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def _gains(outcomes: Sequence[RunOutcome], names: Sequence[str], title: str, path: Path) -> Path:
+    """Adaptive gains over time, one panel per run."""
+    fig, axes = plt.subplots(len(outcomes), 1, figsize=(8, 2.4 * len(outcomes)), sharex=True, squeeze=False)
+    for ax, o in zip(axes[:, 0], outcomes, strict=True):
+        for name in names:
+            if name in o.result.gains and np.any(o.result.gains[name]):
+                ax.plot(o.result.time, o.result.gains[name], lw=1.0, label=name)
+        ax.set_title(o.spec.label, fontsize=9)
+        ax.legend(loc="upper right", fontsize=8)
+        ax.grid(alpha=0.3)
+    axes[0, 0].figure.suptitle(title)
+    axes[-1, 0].set_xlabel("time (s)")
+    return _save(fig, path)
+
+
+def _state(outcome: RunOutcome, path: Path) -> Path:
+    """th vs th^d and th' vs th^d', cf. thesis Fig. 3.4."""
+    r = outcome.result
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    top.plot(r.time, r.reference_angle, "k--", lw=1.2, label="th^d")
+    top.plot(r.time, r.angle, lw=1.0, label="th")
+    top.set_ylabel("angle (rad)")
+    top.legend(loc="upper right", fontsize=8)
+    top.set_title(f"State response, {outcome.spec.label}")
+    bottom.plot(r.time, r.reference_velocity, "k--", lw=1.2, label="th^d'")
+    bottom.plot(r.time, r.velocity, lw=1.0, label="th'")
+    bottom.set_ylabel("velocity (rad/s)")
+    bottom.set_xlabel("time (s)")
+    bottom.legend(loc="upper right", fontsize=8)
+    return _save(fig, path)
+
+
+def chapter_2_figures(asmc: RunOutcome, lambda_100: RunOutcome, lambda_50: RunOutcome, out: Path) -> list[Path]:
+    return [
+        _tracking(
+            [asmc, lambda_100], "Tracking: ASMC vs proposed (lambda=100), cf. Fig. 2.1", out / "ch2_tracking.png"
+        ),
+        _gains([asmc, lambda_100, lambda_50], ["K", "K0", "K1"], "Adaptive gains, cf. Fig. 2.2", out / "ch2_gains.png"),
+        _tracking([lambda_100, lambda_50], "Proposed: lambda=100 vs lambda=50, cf. Fig. 2.3", out / "ch2_lambda.png"),
+    ]
+
+
+def chapter_3_figures(outcomes: Sequence[RunOutcome], out: Path) -> list[Path]:
+    paths: list[Path] = []
+    for variant in dict.fromkeys(o.spec.variant for o in outcomes):
+        runs = [o for o in outcomes if o.spec.variant == variant]
+        artdc = next(o for o in runs if o.spec.controller == "artdc")
+        paths += [
+            _tracking(runs, f"Scenario 1 vs 2 ({variant}), cf. Fig. 3.1", out / f"ch3_{variant}_tracking.png"),
+            _gains(
+                [artdc], ["gamma0", "gamma1", "gamma2"], "gamma-hat, cf. Fig. 3.2", out / f"ch3_{variant}_gammas.png"
+            ),
+            _gains([artdc], ["beta", "rho"], "beta and rho, cf. Fig. 3.3", out / f"ch3_{variant}_beta_rho.png"),
+            _state(artdc, out / f"ch3_{variant}_state.png"),
+        ]
+    return paths

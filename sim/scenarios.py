@@ -1,0 +1,114 @@
+"""Thesis experiments as data: the runs of Table 2 (chapter 2) and of chapter 3's Scenarios 1-2.
+
+Every run of an experiment shares one ``Conditions`` object (trajectory,
+duration, controller period, delay), so the assumptions printed beside the
+results are exactly the ones used. The thesis does not state trajectory,
+duration or step size for chapter 2: see docs/thesis-notes.md for the choices.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import asdict, dataclass, field
+
+from controller_node.registry import make_controller
+from handwheel_node.profiles import Sine
+from sim.closed_loop import ClosedLoop, SimConfig, SimResult, simulate
+from sim.delay import parse_delay
+from sim.metrics import TrackingMetrics
+from wheel_node.plant import PlantParams, PlantState, SbwPlant
+
+
+@dataclass(frozen=True, slots=True)
+class Conditions:
+    """The shared assumptions of an experiment (all runs of a table use the same)."""
+
+    amplitude_rad: float = 1.0  # th^d = A sin(w t); chapter 3 states sin(t), chapter 2 only "sinusoidal"
+    omega_rad_s: float = 1.0
+    duration_s: float = 20.0
+    controller_period_s: float = 1e-3
+    plant_substeps: int = 4
+    delay: str = "none"
+    feedback: str = "exact state (th, th')"
+    stribeck: str = "as_written"
+    initial_angle_rad: float = 0.1
+    initial_velocity_rad_s: float = 0.0
+
+    def as_dict(self) -> dict[str, object]:
+        return asdict(self)
+
+
+@dataclass(frozen=True, slots=True)
+class ThesisValues:
+    rms_error_deg: float
+    rms_torque_nm: float
+
+
+@dataclass(frozen=True, slots=True)
+class RunSpec:
+    label: str
+    controller: str
+    overrides: Mapping[str, float | bool | str] = field(default_factory=dict)
+    variant: str = "as_written"
+    thesis: ThesisValues | None = None
+
+    @property
+    def lambda_(self) -> float | None:
+        if self.controller not in ("adaptive", "asmc"):
+            return None
+        return float(self.overrides.get("lambda_", 100.0))
+
+
+@dataclass(frozen=True)
+class RunOutcome:
+    spec: RunSpec
+    result: SimResult
+    metrics: TrackingMetrics
+
+
+def run(spec: RunSpec, conditions: Conditions, progress: Callable[[float], None] | None = None) -> RunOutcome:
+    plant = SbwPlant(
+        PlantParams(stribeck=conditions.stribeck),  # type: ignore[arg-type]
+        PlantState(conditions.initial_angle_rad, conditions.initial_velocity_rad_s),
+    )
+    controller = make_controller(spec.controller, spec.overrides)
+    loop = ClosedLoop(
+        plant,
+        controller,
+        Sine(conditions.amplitude_rad, conditions.omega_rad_s),
+        command_delay=parse_delay(conditions.delay),
+    )
+    config = SimConfig(conditions.duration_s, conditions.controller_period_s, conditions.plant_substeps)
+    result = simulate(loop, config, progress)
+    return RunOutcome(spec, result, result.metrics())
+
+
+TABLE_2 = (
+    RunSpec("ASMC", "asmc", thesis=ThesisValues(0.785, 11.067)),
+    RunSpec("proposed, lambda=100", "adaptive", thesis=ThesisValues(0.517, 6.957)),
+    RunSpec("proposed, lambda=50", "adaptive", {"lambda_": 50.0}, thesis=ThesisValues(0.697, 6.196)),
+)
+CH2_CONDITIONS = Conditions()
+
+# Chapter 3. The tuned set keeps the law's structure and changes four design scalars
+# (see docs/thesis-notes.md, "ARTDC on this plant"): a steeper surface, faster
+# adaptation, a thinner boundary layer, and s s' > 0 winning the overlapping case.
+ARTDC_TUNED: Mapping[str, float | str] = {
+    "omega": 20.0,
+    "epsilon": 0.01,
+    "alpha0": 500.0,
+    "alpha1": 500.0,
+    "alpha2": 500.0,
+    "precedence": "increase",
+}
+CH3_RUNS = (
+    RunSpec("Scenario 1 (AROLC)", "arolc"),
+    RunSpec("Scenario 2 (ARTDC)", "artdc"),
+    RunSpec("Scenario 1 (AROLC), tuned", "arolc", ARTDC_TUNED, variant="tuned"),
+    RunSpec("Scenario 2 (ARTDC), tuned", "artdc", ARTDC_TUNED, variant="tuned"),
+)
+CH3_CONDITIONS = Conditions(delay="thesis")
+
+# Reading of plestan_law's mu branch as a floor instead of a rate (a sensitivity row, not Table 2).
+ASMC_CLAMP = RunSpec("ASMC, mu as a floor", "asmc", {"floor": "clamp"}, variant="mu_floor")
+SENSITIVITY_DURATIONS_S = (10.0, 20.0, 50.0, 100.0)
