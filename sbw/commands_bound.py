@@ -59,7 +59,8 @@ def _text(p: dict[str, Any]) -> str:
     params = p["params"]
     return "\n".join(
         [
-            f"gains: K={params['K']:g} Omega={params['omega']:g} eta={params['eta']:g} r={params['r']:g} Q={params['Q']}",
+            f"gains: K={params['K']:g} Omega={params['omega']:g} eta={params['eta']:g} "
+            f"r={params['r']:g} Q={params['Q']}",
             f"P = [[{p['p'][0]:.4g}, {p['p'][1]:.4g}], [{p['p'][1]:.4g}, {p['p'][2]:.4g}]]  (A^T P + P A = -Q)",
             f"ARTDC max allowable delay (Lemma 3.3, eq. max1): {p['artdc_max_delay_s'] * 1e3:.3f} ms",
             f"AROLC max allowable delay (eq. max2):            {p['arolc_max_delay_s'] * 1e3:.3f} ms",

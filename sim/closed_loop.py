@@ -53,7 +53,7 @@ class SimConfig:
 
     @property
     def ticks(self) -> int:
-        return int(round(self.duration_s / self.controller_period_s))
+        return round(self.duration_s / self.controller_period_s)
 
 
 @dataclass
