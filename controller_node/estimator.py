@@ -7,11 +7,12 @@ With ``torque_input`` the "cv" model becomes the nominal plant
     th'' = (tau - B_hat th') / J_hat + w,   w white (PSD q)
 driven by the commanded torque as a known input u = tau.
 
-Default "ca" with q = 1e6: on this plant the commanded torque mostly cancels
-the unknown rack force and tire torque, so the torque-input model predicts
-accelerations that do not happen (tau/J ~ 60 rad/s^2 against ~1 rad/s^2 real),
-and q is set for the filter in a 1 kHz loop with the lambda = 100 law (a slower
-filter destabilises it). Measured in benchmarks/kf_velocity.py.
+Default "cv" with q = 30 (rad/s^2)^2/Hz, chosen in the 1 kHz loop over all
+laws (in-loop FD/KF velocity error ratio about 5x for adaptive, pid and artdc;
+"ca" needs q ~ 1e6 to keep the lambda = 100 law stable and is noisier). The
+torque-input model is worse here: the commanded torque mostly cancels the
+unknown rack force and tire torque, so tau/J predicts accelerations (tens of
+rad/s^2) that do not happen. Measured in benchmarks/kf_velocity.py.
 
 Measurement z = th_meas, R = sigma_n^2 + LSB^2 / 12 (noise plus quantisation).
 Each step takes its own dt (F, B, Q are rebuilt); ``step(None, ...)`` is a
@@ -32,9 +33,9 @@ EstimatorModel = Literal["cv", "ca"]
 
 @dataclass(frozen=True, slots=True)
 class EstimatorParams:
-    model: EstimatorModel = "ca"
+    model: EstimatorModel = "cv"
     torque_input: bool = False
-    process_noise_psd: float = 1.0e6  # q: (rad/s^2)^2/Hz for cv, (rad/s^3)^2/Hz for ca
+    process_noise_psd: float = 30.0  # q: (rad/s^2)^2/Hz for cv, (rad/s^3)^2/Hz for ca
     measurement_std_rad: float = 2e-4  # sigma_n of the encoder
     resolution_rad: float = 2.0 * math.pi / 4096  # encoder LSB
     inertia_nominal_kgm2: float = 0.14  # J_hat

@@ -16,7 +16,7 @@ from typing import Any, NoReturn
 EXIT_USAGE = 2
 
 
-class UsageError(Exception):
+class UsageError(ValueError):
     """A bad argument value found after parsing: reported as one line, exit status 2."""
 
 
@@ -38,12 +38,14 @@ def emit(payload: dict[str, Any], as_json: bool, text: Callable[[dict[str, Any]]
 
 
 def build_parser() -> OneLineParser:
-    from sbw import commands_bound, commands_sim
+    from sbw import commands_bound, commands_demo, commands_nodes, commands_sim
 
     parser = OneLineParser(prog="sbw", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
     commands_sim.register(sub)
     commands_bound.register(sub)
+    commands_nodes.register(sub)
+    commands_demo.register(sub)
     return parser
 
 
@@ -52,13 +54,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.handler(args) or 0)
-    except (UsageError, ValueError) as exc:
+    except ValueError as exc:  # UsageError and the cores' validation errors
         sys.stderr.write(f"sbw {args.command}: error: {exc}\n")
         return EXIT_USAGE
     except KeyboardInterrupt:
         sys.stderr.write(f"sbw {args.command}: interrupted\n")
         return 130
-
-
-if __name__ == "__main__":
-    sys.exit(main())

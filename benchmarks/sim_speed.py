@@ -1,0 +1,478 @@
+"""Closed-loop simulation speed: our fixed-step loop against the same loop in python-control and in scipy.
+
+What it measures, side by side in one run (timings are the best of ``--repeats``):
+
+  (a) ``sim.closed_loop.simulate``: the chapter-2 adaptive law (lambda = 100,
+      ``AdaptiveController``) tracking th^d = sin(t) over the thesis plant
+      (``SbwPlant`` defaults), exact state feedback, controller ZOH at 1 ms,
+      plant RK4 in 4 sub-steps, ``--duration`` s (default 20). Reported as
+      controller ticks per wall second and wall time.
+  (b) The same sampled-data loop with only the integrator changed: per 1 ms
+      tick the real ``AdaptiveController`` computes the torque (its gains
+      advance by forward Euler inside ``step``, as in (a)), the torque is held
+      and the plant is advanced by one ``scipy.integrate.solve_ivp`` call
+      (RK45, rtol=1e-8, atol=1e-10) from the current state, with the plant's
+      own ``acceleration(t, v, tau)`` as the right-hand side. The rest of each
+      tick (delay lines, reference, measurement, actuator, recording,
+      divergence check) mirrors ``simulate``, so both sides do the same work
+      per tick. Run over ``--scipy-duration`` s (default 2) to keep the
+      benchmark short; compared in ticks per wall second.
+  (c) The same closed loop written the way a python-control user writes it:
+      ``control.nlsys`` for the plant (states th, th'; input tau; right-hand
+      side ``SbwPlant().acceleration``, the same code as (a) and (b)) and for
+      the chapter-2 law in continuous time (states K0, K1 with
+      K0' = |r| - alpha0 K0, K1' = |r| ||xi|| - alpha1 K1, eqs. hat_k_0 and
+      hat_k_1; output tau = -gamma r - e - (K0 + K1 ||xi||) sat(r), eq. input
+      rob; inputs th, th'; th^d = sin(t), th^d' = cos(t) computed from t
+      inside), joined by ``control.interconnect`` and simulated by
+      ``control.input_output_response`` with t_eval on the 1 ms grid and
+      ``solve_ivp`` RK45 at ``--control-rtol`` / ``--control-atol`` (default
+      1e-8 / 1e-10, the tolerances of (b); python-control's own default is
+      scipy's 1e-3 / 1e-6). Run over ``--control-duration`` s (default 5);
+      ticks are the samples of the 1 ms grid. Setup (building the systems) is
+      not timed, as (a) and (b) do not time theirs.
+  Agreement: (a) over the window of (b) must match (b) on RMS tracking error
+  and RMS torque within 1 % (same sampled-data loop: this validates the fast
+  path). (c) is a different loop: continuous-time control (no ZOH, no sample
+  and hold delay, K0 and K1 integrated by the solver instead of forward Euler
+  at 1 ms), so it is compared with (a) over the window of (c) within 5 %.
+  Also timed: ``sbw sim thesis-ch2 --no-figures --json`` (all three runs) as a
+  subprocess (``python -m sbw``), interpreter start-up included.
+
+Targets: ``sbw sim thesis-ch2`` under 10 s on this 2-core machine, and (a) at
+least 50x the ticks per second of (c), python-control, both for (a) over
+``--duration`` and for (a) over the same window as (c). The issue names
+"python-control (input_output_response) or scipy solve_ivp" as the reference;
+the target uses python-control, the whole-loop simulation a user of those tools
+would write; the per-tick solve_ivp ratio (a)/(b) is printed beside it. Exit
+status 0 when every target is met and the runs agree, 1 otherwise.
+
+Run: ``cd /work/main && PYTHONPATH=. python benchmarks/sim_speed.py [--json]``
+(python-control is the optional dependency group ``bench``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import control
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from controller_node.adaptive import AdaptiveController, AdaptiveParams
+from controller_node.base import sat
+from handwheel_node.profiles import Sine
+from sbw.signals import Measurement
+from sim.closed_loop import ClosedLoop, SimConfig, simulate
+from sim.metrics import TrackingMetrics, tracking_metrics
+from sim.network import DelayLine
+from wheel_node.plant import SbwPlant
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+CONTROLLER_PERIOD_S = 1e-3
+PLANT_SUBSTEPS = 4
+LAMBDA = 100.0
+MIN_RATIO = 50.0
+MAX_CLI_S = 10.0
+AGREEMENT_TOLERANCE = 0.01  # relative, on RMS error and RMS torque, (a) against (b)
+CONTROL_AGREEMENT_TOLERANCE = 0.05  # relative, (a) against (c): 1 ms ZOH against continuous-time control
+RTOL, ATOL = 1e-8, 1e-10
+CONTROL_METHOD = "RK45"
+DIVERGENCE_VELOCITY_RAD_S = SimConfig().divergence_velocity_rad_s
+
+
+def log(message: str) -> None:
+    sys.stderr.write(message + "\n")
+    sys.stderr.flush()
+
+
+def build_loop() -> ClosedLoop:
+    """The thesis chapter-2 run 'proposed, lambda=100': default plant, sin(t), exact feedback, no delay."""
+    return ClosedLoop(SbwPlant(), AdaptiveController(AdaptiveParams(lambda_=LAMBDA)), Sine(1.0, 1.0))
+
+
+def run_ours(duration_s: float) -> tuple[TrackingMetrics, int, float, bool]:
+    """One run of ``simulate``: (metrics, ticks, wall s, diverged)."""
+    loop = build_loop()
+    config = SimConfig(duration_s, CONTROLLER_PERIOD_S, PLANT_SUBSTEPS)
+    start = time.perf_counter()
+    result = simulate(loop, config)
+    wall = time.perf_counter() - start
+    return result.metrics(), len(result.time), wall, result.diverged_at_s is not None
+
+
+def run_scipy(duration_s: float) -> tuple[TrackingMetrics, int, float, bool, int]:
+    """The same loop with the plant advanced by one solve_ivp call per tick: (..., total RHS evaluations)."""
+    loop = build_loop()
+    config = SimConfig(duration_s, CONTROLLER_PERIOD_S, PLANT_SUBSTEPS)
+    plant, controller, reference, actuator = loop.plant, loop.controller, loop.reference, loop.actuator
+    for part in (plant, controller, reference, actuator):
+        part.reset()
+    sensor_line: DelayLine[tuple[float, float]] = DelayLine(loop.sensor_delay)
+    command_line: DelayLine[tuple[float, float]] = DelayLine(loop.command_delay)
+    n, ts = config.ticks, config.controller_period_s
+    angle, ref_angle, torque_applied = np.empty(n), np.empty(n), np.empty(n)
+    velocity, ref_velocity, torque_command, surface = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    gains: dict[str, np.ndarray] = {}
+    acceleration = plant.acceleration
+    y = np.array([plant.angle, plant.velocity])
+    last_command = 0.0
+    nfev = 0
+    diverged = False
+
+    start = time.perf_counter()
+    for k in range(n):
+        t = k * ts
+        sensor_line.send(t, (float(y[0]), float(y[1])))
+        sample = sensor_line.receive(t)
+        ref = reference.sample(t)
+        assert sample is not None  # no delay: the sample of this tick has arrived
+        out = controller.step(Measurement(*sample.value), ref, ts)
+        last_command = out.torque
+        command_line.send(t, (out.torque, sample.sent_at))
+        for name, value in out.diagnostics.gains.items():
+            if name not in gains:
+                gains[name] = np.full(n, np.nan)
+            gains[name][k] = value
+        surface[k] = out.diagnostics.surface
+        angle[k], velocity[k] = y
+        ref_angle[k], ref_velocity[k] = ref.angle, ref.velocity
+        torque_command[k] = last_command
+        delivered = command_line.receive(t)
+        tau = actuator.apply(0.0 if delivered is None else delivered.value[0], ts)
+        torque_applied[k] = tau
+        sol = solve_ivp(
+            lambda t_, y_, tau=tau: (y_[1], acceleration(t_, y_[1], tau)),
+            (t, t + ts),
+            y,
+            method="RK45",
+            rtol=RTOL,
+            atol=ATOL,
+        )
+        nfev += sol.nfev
+        y = sol.y[:, -1]
+        if not sol.success or not abs(y[1]) < config.divergence_velocity_rad_s:
+            diverged = True
+            n = k + 1
+            break
+    wall = time.perf_counter() - start
+    return tracking_metrics(angle[:n], ref_angle[:n], torque_applied[:n]), n, wall, diverged, nfev
+
+
+def run_cli() -> tuple[float, dict[str, Any] | None, str]:
+    """``sbw sim thesis-ch2 --no-figures --json`` as a subprocess: (wall s, payload or None, error text)."""
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(REPO_ROOT) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    cmd = [sys.executable, "-m", "sbw", "sim", "thesis-ch2", "--no-figures", "--json"]
+    start = time.perf_counter()
+    proc = subprocess.run(cmd, cwd=REPO_ROOT, env=env, capture_output=True, text=True, check=False)
+    wall = time.perf_counter() - start
+    if proc.returncode != 0:
+        return wall, None, f"exit status {proc.returncode}: {proc.stderr.strip()[-500:]}"
+    try:
+        return wall, json.loads(proc.stdout), ""
+    except json.JSONDecodeError as exc:
+        return wall, None, f"stdout is not JSON: {exc}"
+
+
+def build_control_loop(rhs_evaluations: list[int]) -> tuple[control.InterconnectedSystem, list[float]]:
+    """(c) as a python-control user writes it: plant and continuous-time law as ``nlsys``, ``interconnect``.
+
+    ``rhs_evaluations[0]`` counts the plant right-hand-side calls (one per solver evaluation of the loop).
+    Returns the closed loop (no external input; outputs th, th', tau) and its initial state [th, th', K0, K1].
+    """
+    plant = SbwPlant()
+    acceleration = plant.acceleration
+    p = AdaptiveParams(lambda_=LAMBDA)
+    lam, gamma, alpha0, alpha1, eps = p.lambda_, p.gamma, p.alpha0, p.alpha1, p.epsilon
+
+    def plant_update(t: float, x: np.ndarray, u: np.ndarray, params: dict) -> list[float]:
+        rhs_evaluations[0] += 1
+        return [x[1], acceleration(t, x[1], u[0])]
+
+    def plant_output(t: float, x: np.ndarray, u: np.ndarray, params: dict) -> np.ndarray:
+        return x
+
+    def law_update(t: float, x: np.ndarray, u: np.ndarray, params: dict) -> list[float]:
+        e, e_dot = u[0] - math.sin(t), u[1] - math.cos(t)
+        xi_norm = math.hypot(e, e_dot)
+        abs_r = abs(e_dot + lam * e)  # eq. (r)
+        return [abs_r - alpha0 * x[0], abs_r * xi_norm - alpha1 * x[1]]  # eqs. (hat_k_0), (hat_k_1)
+
+    def law_output(t: float, x: np.ndarray, u: np.ndarray, params: dict) -> list[float]:
+        e, e_dot = u[0] - math.sin(t), u[1] - math.cos(t)
+        xi_norm = math.hypot(e, e_dot)
+        r = e_dot + lam * e  # eq. (r)
+        return [-gamma * r - e - (x[0] + x[1] * xi_norm) * sat(r, eps)]  # eqs. (input rob), (rho)
+
+    plant_sys = control.nlsys(
+        plant_update, plant_output, inputs=["tau"], outputs=["th", "th_dot"], states=["th", "th_dot"], name="plant"
+    )
+    law_sys = control.nlsys(
+        law_update, law_output, inputs=["th", "th_dot"], outputs=["tau"], states=["K0", "K1"], name="adaptive"
+    )
+    loop = control.interconnect([plant_sys, law_sys], inputs=[], outputs=["th", "th_dot", "tau"], name="loop")
+    x0 = [plant.initial.angle_rad, plant.initial.velocity_rad_s, p.k0_initial, p.k1_initial]
+    return loop, x0
+
+
+def run_control(duration_s: float, rtol: float, atol: float) -> tuple[TrackingMetrics, int, float, bool, int]:
+    """(c): ``input_output_response`` of the python-control loop on the 1 ms grid: (..., RHS evaluations)."""
+    rhs_evaluations = [0]
+    loop, x0 = build_control_loop(rhs_evaluations)
+    n = round(duration_s / CONTROLLER_PERIOD_S)
+    grid = np.arange(n) * CONTROLLER_PERIOD_S  # t_k = k Ts, the instants (a) records
+    start = time.perf_counter()
+    response = control.input_output_response(
+        loop,
+        grid,
+        0.0,
+        x0,
+        solve_ivp_method=CONTROL_METHOD,
+        solve_ivp_kwargs={"rtol": rtol, "atol": atol},
+        ignore_errors=True,
+    )
+    wall = time.perf_counter() - start
+    angle, velocity, torque = (np.asarray(y) for y in response.outputs)
+    m = len(response.time)
+    diverged = not response.success or m != n or not bool(np.all(np.abs(velocity) < DIVERGENCE_VELOCITY_RAD_S))
+    metrics = tracking_metrics(angle, np.sin(np.asarray(response.time)), torque)
+    return metrics, m, wall, diverged, rhs_evaluations[0]
+
+
+def rel_diff(a: float, b: float) -> float:
+    return abs(a - b) / max(abs(b), 1e-300)
+
+
+def measure(args: argparse.Namespace) -> dict[str, Any]:
+    n = args.repeats
+    ours_full: list[tuple[TrackingMetrics, int, float, bool]] = []
+    ours_short: list[tuple[TrackingMetrics, int, float, bool]] = []
+    ours_control: list[tuple[TrackingMetrics, int, float, bool]] = []
+    theirs: list[tuple[TrackingMetrics, int, float, bool, int]] = []
+    controls: list[tuple[TrackingMetrics, int, float, bool, int]] = []
+    for i in range(n):  # interleaved, so a burst of load on the shared machine hits every side
+        log(f"[{i + 1}/{n}] simulate, {args.duration:g} s")
+        ours_full.append(run_ours(args.duration))
+        log(f"[{i + 1}/{n}] simulate, {args.scipy_duration:g} s")
+        ours_short.append(run_ours(args.scipy_duration))
+        log(f"[{i + 1}/{n}] solve_ivp loop, {args.scipy_duration:g} s")
+        theirs.append(run_scipy(args.scipy_duration))
+        log(f"[{i + 1}/{n}] simulate, {args.control_duration:g} s")
+        ours_control.append(run_ours(args.control_duration))
+        log(f"[{i + 1}/{n}] python-control input_output_response, {args.control_duration:g} s")
+        controls.append(run_control(args.control_duration, args.control_rtol, args.control_atol))
+    full = min(ours_full, key=lambda r: r[2])
+    short = min(ours_short, key=lambda r: r[2])
+    same_c = min(ours_control, key=lambda r: r[2])
+    ref = min(theirs, key=lambda r: r[2])
+    ctl = min(controls, key=lambda r: r[2])
+
+    def side(r: tuple, duration: float, runs: list[tuple]) -> dict[str, Any]:
+        m: TrackingMetrics = r[0]
+        return {
+            "duration_s": duration,
+            "ticks": r[1],
+            "wall_s": r[2],
+            "wall_s_all": [run[2] for run in runs],
+            "steps_per_s": r[1] / r[2],
+            "rms_error_deg": m.rms_error_deg,
+            "rms_torque_nm": m.rms_torque_nm,
+            "diverged": r[3],
+        }
+
+    out: dict[str, Any] = {
+        "repeats": n,
+        "controller_period_s": CONTROLLER_PERIOD_S,
+        "plant_substeps": PLANT_SUBSTEPS,
+        "ours": side(full, args.duration, ours_full),
+        "ours_short": side(short, args.scipy_duration, ours_short),
+        "ours_control_window": side(same_c, args.control_duration, ours_control),
+        "scipy": {**side(ref, args.scipy_duration, theirs), "method": "RK45", "rtol": RTOL, "atol": ATOL},
+        "python_control": {
+            **side(ctl, args.control_duration, controls),
+            "version": control.__version__,
+            "call": "control.input_output_response(control.interconnect([nlsys plant, nlsys law]), t_eval = 1 ms grid)",
+            "method": CONTROL_METHOD,
+            "rtol": args.control_rtol,
+            "atol": args.control_atol,
+            "control_time": "continuous",
+        },
+    }
+    out["scipy"]["rhs_evaluations_per_tick"] = ref[4] / ref[1]
+    out["python_control"]["rhs_evaluations_per_tick"] = ctl[4] / max(ctl[1], 1)
+    out["ratio_python_control"] = out["ours"]["steps_per_s"] / out["python_control"]["steps_per_s"]
+    out["ratio_python_control_same_window"] = (
+        out["ours_control_window"]["steps_per_s"] / out["python_control"]["steps_per_s"]
+    )
+    out["ratio_solve_ivp"] = out["ours"]["steps_per_s"] / out["scipy"]["steps_per_s"]
+    out["ratio_solve_ivp_same_window"] = out["ours_short"]["steps_per_s"] / out["scipy"]["steps_per_s"]
+    out["target_reference"] = "python_control"
+    out["agreement"] = {
+        "rms_error_rel_diff": rel_diff(short[0].rms_error_deg, ref[0].rms_error_deg),
+        "rms_torque_rel_diff": rel_diff(short[0].rms_torque_nm, ref[0].rms_torque_nm),
+        "tolerance": AGREEMENT_TOLERANCE,
+    }
+    out["agreement_python_control"] = {
+        "rms_error_rel_diff": rel_diff(same_c[0].rms_error_deg, ctl[0].rms_error_deg),
+        "rms_torque_rel_diff": rel_diff(same_c[0].rms_torque_nm, ctl[0].rms_torque_nm),
+        "tolerance": CONTROL_AGREEMENT_TOLERANCE,
+    }
+
+    cli: dict[str, Any] = {"command": "sbw sim thesis-ch2 --no-figures --json", "skipped": args.skip_cli}
+    if not args.skip_cli:
+        walls, payload, error = [], None, ""
+        for i in range(n):
+            log(f"[{i + 1}/{n}] {cli['command']} (subprocess)")
+            wall, payload, error = run_cli()
+            walls.append(wall)
+            if payload is None:
+                break
+        cli.update(wall_s=min(walls), wall_s_all=walls, error=error or None)
+        if payload is not None:
+            rows = payload.get("rows", [])
+            cli["runs"] = len(rows)
+            cli["diverged"] = [r["label"] for r in rows if r.get("diverged_at_s")]
+            p100 = next((r for r in rows if r.get("controller") == "adaptive" and r.get("lambda") == LAMBDA), None)
+            if p100 is not None and args.duration == payload.get("assumptions", {}).get("duration_s"):
+                # our in-process loop is the CLI's 'proposed, lambda=100' row: same numbers expected
+                cli["lambda100_row_matches_ours"] = bool(
+                    rel_diff(full[0].rms_error_deg, p100["rms_error_deg"]) < 1e-9
+                    and rel_diff(full[0].rms_torque_nm, p100["rms_torque_nm"]) < 1e-9
+                )
+    out["cli"] = cli
+
+    def agrees(a: dict[str, Any], *sides: dict[str, Any]) -> bool:
+        return (
+            a["rms_error_rel_diff"] <= a["tolerance"]
+            and a["rms_torque_rel_diff"] <= a["tolerance"]
+            and not any(s["diverged"] for s in sides)
+        )
+
+    targets = {
+        "ratio_vs_python_control_at_least_50x": min(
+            out["ratio_python_control"], out["ratio_python_control_same_window"]
+        )
+        >= MIN_RATIO,
+        "runs_agree_within_1pct": agrees(out["agreement"], out["ours_short"], out["scipy"]),
+        "python_control_agrees_within_5pct": agrees(
+            out["agreement_python_control"], out["ours_control_window"], out["python_control"]
+        ),
+    }
+    if not args.skip_cli:
+        targets["cli_under_10s"] = (
+            cli.get("error") is None and cli.get("runs") == 3 and not cli.get("diverged") and cli["wall_s"] < MAX_CLI_S
+        )
+    out["targets"] = targets
+    out["failed"] = [name for name, ok in targets.items() if not ok]
+    out["passed"] = not out["failed"]
+    return out
+
+
+def text(r: dict[str, Any]) -> str:
+    o, s, sc, q, pc, c = r["ours"], r["ours_short"], r["ours_control_window"], r["scipy"], r["python_control"], r["cli"]
+    a, ac, t = r["agreement"], r["agreement_python_control"], r["targets"]
+    yes = {True: "yes", False: "NO"}
+    lines = [
+        f"closed loop: adaptive law (lambda={LAMBDA:g}), sin(t), thesis plant, exact feedback, "
+        f"controller ZOH {r['controller_period_s'] * 1e3:g} ms; best of {r['repeats']} (wall times)",
+        "",
+        f"{'run':<54}{'sim s':>7}{'ticks':>8}{'wall s':>9}{'ticks/s':>11}{'RMS err deg':>13}{'RMS tau Nm':>12}",
+    ]
+    for label, d in (
+        (f"(a) simulate, RK4 x{r['plant_substeps']}", o),
+        (f"(a) simulate, RK4 x{r['plant_substeps']} (same window as b)", s),
+        (f"(b) solve_ivp per tick, {q['method']} rtol={q['rtol']:g} atol={q['atol']:g}", q),
+        (f"(a) simulate, RK4 x{r['plant_substeps']} (same window as c)", sc),
+        (f"(c) python-control {pc['version']}, {pc['method']} rtol={pc['rtol']:g} atol={pc['atol']:g}", pc),
+    ):
+        lines.append(
+            f"{label:<54}{d['duration_s']:>7g}{d['ticks']:>8d}{d['wall_s']:>9.3f}{d['steps_per_s']:>11.0f}"
+            f"{d['rms_error_deg']:>13.6f}{d['rms_torque_nm']:>12.6f}" + ("  DIVERGED" if d["diverged"] else "")
+        )
+    lines += [
+        f"  (b) used {q['rhs_evaluations_per_tick']:.1f} plant right-hand-side evaluations per tick, "
+        f"(c) {pc['rhs_evaluations_per_tick']:.1f} per 1 ms of simulated time ((a) uses {4 * r['plant_substeps']})",
+        "  (c) is control.input_output_response(control.interconnect([nlsys plant, nlsys adaptive law])),",
+        "      t_eval = the 1 ms grid; ticks = samples of that grid",
+        "",
+        f"agreement (a)/(b) over {s['duration_s']:g} s (same sampled-data loop): RMS error differs by "
+        f"{a['rms_error_rel_diff'] * 100:.4f} %, RMS torque by {a['rms_torque_rel_diff'] * 100:.4f} % "
+        f"(tolerance {a['tolerance'] * 100:g} %): {yes[t['runs_agree_within_1pct']]}",
+        f"agreement (a)/(c) over {sc['duration_s']:g} s: RMS error differs by {ac['rms_error_rel_diff'] * 100:.4f} %, "
+        f"RMS torque by {ac['rms_torque_rel_diff'] * 100:.4f} % (tolerance {ac['tolerance'] * 100:g} %): "
+        f"{yes[t['python_control_agrees_within_5pct']]}",
+        "  not the same loop: (c) controls in continuous time (torque and K0, K1 follow th, th' at every solver",
+        f"  stage); (a) samples every {r['controller_period_s'] * 1e3:g} ms, holds the torque (ZOH, about half a "
+        "period of delay) and",
+        "  advances K0, K1 by forward Euler; both record th, th^d and tau at the same instants t_k = k Ts",
+        "",
+        f"speed ratio (a)/(c) python-control: {r['ratio_python_control']:.1f}x ({o['duration_s']:g} s run), "
+        f"{r['ratio_python_control_same_window']:.1f}x (same {sc['duration_s']:g} s window); "
+        f"target >= {MIN_RATIO:g}x: {yes[t['ratio_vs_python_control_at_least_50x']]}",
+        f"speed ratio (a)/(b) per-tick solve_ivp: {r['ratio_solve_ivp']:.1f}x ({o['duration_s']:g} s run), "
+        f"{r['ratio_solve_ivp_same_window']:.1f}x (same {s['duration_s']:g} s window); not the target's reference",
+        '  the target uses (c): the issue names "python-control (input_output_response) or scipy solve_ivp";',
+        "  (c) is that run of the whole closed loop, as a user of those tools writes it; (b) only swaps the",
+        "  plant integrator inside our own loop, so it is printed for comparison but does not decide the target",
+    ]
+    if c["skipped"]:
+        lines.append(f"{c['command']}: skipped (--skip-cli)")
+    elif c.get("error"):
+        lines.append(f"{c['command']}: FAILED after {c['wall_s']:.2f} s: {c['error']}")
+    else:
+        walls = ", ".join(f"{w:.2f}" for w in c["wall_s_all"])
+        lines.append(
+            f"{c['command']}: {c['wall_s']:.2f} s wall (best of [{walls}]), {c['runs']} runs"
+            + (f", DIVERGED: {c['diverged']}" if c["diverged"] else "")
+            + f"; target < {MAX_CLI_S:g} s: {yes[t['cli_under_10s']]}"
+        )
+        if "lambda100_row_matches_ours" in c:
+            lines.append(f"  its 'proposed, lambda=100' row equals run (a): {yes[c['lambda100_row_matches_ours']]}")
+    lines += ["", "PASS: all targets met" if r["passed"] else f"FAIL: {', '.join(r['failed'])}"]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=3, help="repeats per timing; the best is kept (default 3)")
+    parser.add_argument("--duration", type=float, default=20.0, help="simulated seconds of run (a) (default 20)")
+    parser.add_argument(
+        "--scipy-duration", type=float, default=2.0, help="simulated seconds of the solve_ivp run (b) (default 2)"
+    )
+    parser.add_argument(
+        "--control-duration",
+        type=float,
+        default=5.0,
+        help="simulated seconds of the python-control run (c) (default 5)",
+    )
+    parser.add_argument("--control-rtol", type=float, default=RTOL, help=f"rtol of run (c) (default {RTOL:g})")
+    parser.add_argument("--control-atol", type=float, default=ATOL, help=f"atol of run (c) (default {ATOL:g})")
+    parser.add_argument("--skip-cli", action="store_true", help="do not time the sbw sim thesis-ch2 subprocess")
+    parser.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    args = parser.parse_args(argv)
+    if args.repeats < 1:
+        parser.error("--repeats must be >= 1")
+    if min(args.duration, args.scipy_duration, args.control_duration) < 2 * CONTROLLER_PERIOD_S:
+        parser.error(f"durations must cover at least two controller periods ({2 * CONTROLLER_PERIOD_S:g} s)")
+    if args.control_rtol <= 0.0 or args.control_atol <= 0.0:
+        parser.error("--control-rtol and --control-atol must be positive")
+    result = measure(args)
+    if args.json:
+        json.dump(result, sys.stdout)
+        sys.stdout.write("\n")
+    else:
+        sys.stdout.write(text(result) + "\n")
+    return 0 if result["passed"] else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,133 @@
+"""The controller node's core: Kalman update, law step, torque command, for each wheel-state sample.
+
+No clock, no I/O: the adapter passes decoded messages and monotonic times.
+
+Per sample: dt is the interval between sample stamps (the wheel's clock,
+clamped to [0, ``max_dt_s``]); the Kalman estimator takes the encoder angle,
+the law takes the estimated angle and velocity and the newest reference.
+Without any reference yet no command is produced; with a reference older
+than ``reference_timeout_s`` the law holds its last angle with zero
+derivatives (counted as ``stale_reference``). A wheel that restarted (its
+sequence counter went back) resets the estimator and the law.
+
+``select()`` switches the law at runtime (a fresh instance with the given
+gains); invalid selections raise ValueError and leave the running law alone.
+A law whose output is not finite is reset and its output is not sent.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+from controller_node.base import ControlLaw
+from controller_node.estimator import EstimatorParams, VelocityEstimator
+from controller_node.registry import make_controller
+from sbw.messages import HandwheelCommand, TorqueCommand, WheelState
+from sbw.signals import Measurement, Reference
+
+NS = 1_000_000_000
+
+
+@dataclass(frozen=True, slots=True)
+class ControllerLoopParams:
+    reference_timeout_s: float = 0.25
+    max_dt_s: float = 0.05
+    torque_limit_nm: float | None = None
+
+
+@dataclass
+class ControllerCounters:
+    samples: int = 0
+    commands: int = 0
+    no_reference: int = 0
+    stale_reference: int = 0
+    duplicate_samples: int = 0
+    wheel_restarts: int = 0
+    switches: int = 0
+    non_finite_outputs: int = 0
+
+
+class ControllerCore:
+    def __init__(
+        self,
+        controller: str = "adaptive",
+        gains: Mapping[str, float] | None = None,
+        estimator: EstimatorParams | None = None,
+        params: ControllerLoopParams | None = None,
+    ) -> None:
+        self.params = params or ControllerLoopParams()
+        self.estimator = VelocityEstimator(estimator)
+        self.counters = ControllerCounters()
+        self.law: ControlLaw = make_controller(controller, gains, self.params.torque_limit_nm)
+        self.gain_overrides: dict[str, float] = dict(gains or {})
+        self._reference: Reference | None = None
+        self._reference_ns = 0
+        self._last_sample: WheelState | None = None
+        self._seq = 0
+
+    @property
+    def controller_name(self) -> str:
+        return self.law.name
+
+    def select(self, controller: str, gains: Mapping[str, float] | None = None) -> None:
+        """Switch to a fresh instance of ``controller``; ValueError (law unchanged) if invalid."""
+        law = make_controller(controller, gains, self.params.torque_limit_nm)
+        self.law, self.gain_overrides = law, dict(gains or {})
+        self.counters.switches += 1
+
+    def on_reference(self, command: HandwheelCommand, now_ns: int) -> None:
+        self._reference = Reference(command.angle_rad, command.velocity_rad_s, command.acceleration_rad_s2)
+        self._reference_ns = now_ns
+
+    def on_state(self, state: WheelState, now_ns: int) -> TorqueCommand | None:
+        last = self._last_sample
+        if last is not None and state.seq <= last.seq:
+            if state.seq < last.seq and state.stamp_ns > last.stamp_ns:  # the wheel node restarted
+                self.counters.wheel_restarts += 1
+                self.estimator.reset()
+                self.law.reset()
+                last = None
+            else:
+                self.counters.duplicate_samples += 1
+                return None
+        self._last_sample = state
+        self.counters.samples += 1
+        dt = 0.0 if last is None else min(max((state.stamp_ns - last.stamp_ns) / NS, 0.0), self.params.max_dt_s)
+        angle, velocity = self.estimator.step(state.measured_angle_rad, dt)
+        reference = self._fresh_reference(now_ns)
+        if reference is None:
+            self.counters.no_reference += 1
+            return None
+        out = self.law.step(Measurement(angle, velocity), reference, dt)
+        if not all(math.isfinite(v) for v in (out.torque, out.diagnostics.surface, *out.diagnostics.gains.values())):
+            self.counters.non_finite_outputs += 1  # a law that blew up: restart it, send nothing
+            self.law.reset()
+            return None
+        self._seq += 1
+        self.counters.commands += 1
+        return TorqueCommand(
+            seq=self._seq,
+            stamp_ns=now_ns,
+            torque_nm=out.torque,
+            sample_seq=state.seq,
+            sample_stamp_ns=state.stamp_ns,
+            reference_angle_rad=reference.angle,
+            reference_velocity_rad_s=reference.velocity,
+            reference_acceleration_rad_s2=reference.acceleration,
+            estimated_velocity_rad_s=velocity,
+            controller=self.law.name,
+            surface=out.diagnostics.surface,
+            saturated=out.diagnostics.saturated,
+            gains=out.diagnostics.gains,
+        )
+
+    def _fresh_reference(self, now_ns: int) -> Reference | None:
+        ref = self._reference
+        if ref is None:
+            return None
+        if (now_ns - self._reference_ns) / NS > self.params.reference_timeout_s:
+            self.counters.stale_reference += 1
+            return Reference(ref.angle)
+        return ref

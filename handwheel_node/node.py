@@ -1,0 +1,78 @@
+"""Hand-wheel node adapter: publishes ``HandwheelCore``'s reference at the loop rate over Zenoh.
+
+A HandwheelSetting on .../handwheel/set switches the profile or moves the
+manual target (the console's slider) at runtime.
+"""
+
+from __future__ import annotations
+
+import argparse
+import threading
+import time
+
+from handwheel_node.source import HandwheelCore
+from sbw.cli import UsageError
+from sbw.keys import Keys
+from sbw.messages import HandwheelCommand, HandwheelSetting
+from sbw.node import node_io
+from sbw.runtime import Cadence, RateKeeper
+from sbw.zenoh_io import ZenohSettings, control_publisher, subscribe_latest
+
+
+def run(args: argparse.Namespace, stop: threading.Event) -> int:
+    try:
+        core = HandwheelCore(args.profile)
+    except ValueError as exc:
+        raise UsageError(f"--profile: {exc}") from None
+    keys = Keys(args.vehicle)
+    with node_io("handwheel", ZenohSettings.from_args(args), keys) as io:
+        pub = control_publisher(io.session, keys.handwheel_command)
+        _sub, setting_in = subscribe_latest(io.session, keys.handwheel_set)
+        rate = RateKeeper(1.0 / args.rate, spin_s=0.0)  # a reference needs no spin-accurate ticks
+        status = Cadence(0.1)
+        start = time.monotonic()
+        seq = 0
+        setting_error = ""
+        while not stop.is_set():
+            rate.wait()
+            t = time.monotonic() - start
+            setting = io.decode(HandwheelSetting, setting_in.take())
+            if setting is not None:
+                try:
+                    if setting.profile == "manual":
+                        core.set_target(setting.target_angle_rad, t)
+                    else:
+                        core.set_profile(setting.profile, t)
+                    setting_error = ""
+                except ValueError as exc:
+                    io.count_rejected(HandwheelSetting.SCHEMA)
+                    setting_error = str(exc)
+            ref = core.sample(t)
+            seq += 1
+            msg = HandwheelCommand(
+                seq=seq,
+                stamp_ns=time.monotonic_ns(),
+                angle_rad=ref.angle,
+                velocity_rad_s=ref.velocity,
+                acceleration_rad_s2=ref.acceleration,
+                profile=core.spec,
+            )
+            pub.put(msg.encode())
+            if status.due():
+                io.publish_status(
+                    core.spec,
+                    {"angle_rad": ref.angle, "deadline_miss_ratio": rate.miss_ratio},
+                    {"published": seq, "ticks": rate.ticks, "deadline_misses": rate.misses},
+                    detail=setting_error,
+                )
+    return 0
+
+
+def add_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--profile",
+        default="sine",
+        help="sine[:A[:W]], step[:A[:P]], chirp[:A[:F0[:F1[:T]]]], hold[:A], "
+        "manual[:A], trace:FILE (default sine = sin(t))",
+    )
+    p.add_argument("--rate", type=float, default=1000.0, help="publish rate in Hz (default 1000)")

@@ -1,0 +1,198 @@
+"""``sbw demo``: the three nodes (and a router if routed) as separate processes on loopback.
+
+Without ``--duration`` it runs until Ctrl-C, printing a status line a second;
+with ``--duration S`` it measures S seconds of closed loop (from the moment the
+wheel engages) and prints a summary (``--json``: one JSON object). Every child
+is stopped within 2 s either way, and every Zenoh session is closed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import threading
+import time
+from typing import Any
+
+from sbw.cli import UsageError, emit
+
+ENGAGE_TIMEOUT_S = 30.0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    from controller_node.registry import controller_names
+
+    p = sub.add_parser("demo", help="run the three nodes over Zenoh on this machine (the main job)")
+    p.add_argument(
+        "--controller", choices=controller_names(), default="adaptive", help="control law (default adaptive)"
+    )
+    p.add_argument("--gain", action="append", default=[], metavar="NAME=VALUE", help="override a gain of the law")
+    p.add_argument("--profile", default="sine", help="hand-wheel profile (see `sbw handwheel --help`), default sine")
+    p.add_argument("--topology", choices=("p2p", "routed"), default="p2p", help="peer-to-peer mesh or via a router")
+    p.add_argument("--duration", type=float, default=None, help="measure S seconds of closed loop, then stop")
+    p.add_argument("--rate", type=float, default=1000.0, help="wheel loop rate in Hz (default 1000)")
+    p.add_argument("--initial-angle", type=float, default=0.0, help="pinion angle at engagement, rad")
+    p.add_argument("--port-base", type=int, default=7451, help="first of the nodes' loopback ports (default 7451)")
+    p.add_argument("--router-port", type=int, default=7447, help="router port for --topology routed (default 7447)")
+    p.add_argument("--vehicle", default="demo", help="vehicle name (keys under sbw/<vehicle>/)")
+    p.add_argument(
+        "--rt-priority", type=int, default=50, help="SCHED_FIFO priority of wheel and controller (0: off; default 50)"
+    )
+    p.add_argument("--json", action="store_true", help="print one JSON object (with --duration)")
+    p.set_defaults(handler=run_demo)
+
+
+def node_commands(args: argparse.Namespace) -> dict[str, list[str]]:
+    """The ``sbw`` sub-commands of each node, without Zenoh flags."""
+    common = ["--vehicle", args.vehicle]
+    gains = [item for g in args.gain for item in ("--gain", g)]
+    rt = ["--rt-priority", str(args.rt_priority)]
+    return {
+        "wheel": ["wheel", "--rate", str(args.rate), "--initial-angle", str(args.initial_angle), *rt, *common],
+        "controller": ["controller", "--controller", args.controller, *gains, *rt, *common],
+        "handwheel": ["handwheel", "--profile", args.profile, "--rate", str(args.rate), *common],
+    }
+
+
+def run_demo(args: argparse.Namespace) -> int:
+    from handwheel_node.source import parse_profile
+    from sbw.keys import Keys
+    from sbw.launcher import Ports, ProcessGroup, describe, node_settings, observer_settings, router_settings
+    from sbw.observer import Observer
+    from sbw.runtime import stop_on_signals
+    from sbw.zenoh_io import open_session
+
+    if args.duration is not None and args.duration <= 0.0:
+        raise UsageError(f"--duration must be positive, got {args.duration}")
+    if args.json and args.duration is None:
+        raise UsageError("--json needs --duration (a live demo prints a status line a second)")
+    if not 1024 <= args.port_base <= 65000:
+        raise UsageError(f"--port-base must be in 1024..65000, got {args.port_base}")
+    parse_profile(args.profile)  # a bad profile is a usage error here, not a dead child later
+    keys = Keys(args.vehicle)
+    ports = Ports(args.port_base, args.router_port)
+    group = ProcessGroup()
+    with stop_on_signals() as stop:
+        try:
+            if args.topology == "routed":
+                settings = router_settings(ports)
+                group.start("router", ["router", *settings.as_flags()], describe(settings))
+            for name, command in node_commands(args).items():
+                settings = node_settings(args.topology, name, ports)
+                group.start(name, [*command, *settings.as_flags()], describe(settings))
+            print(f"sbw demo ({args.topology}, {args.controller}, profile {args.profile}):", file=sys.stderr)
+            print(group.table(), file=sys.stderr, flush=True)
+            session = open_session(observer_settings(args.topology, ports), "observer")
+            try:
+                observer = Observer(session, keys)
+                try:
+                    result = _supervise(args, observer, group, stop)
+                finally:
+                    observer.close()
+            finally:
+                session.close()
+        finally:
+            codes = group.stop()
+    if result is None:
+        print(f"sbw demo: stopped; exit codes {codes}", file=sys.stderr)
+        return 0
+    result["exit_codes"] = codes
+    emit(result, args.json, _text)
+    return 0 if result.get("error") is None else 1
+
+
+def _supervise(args: argparse.Namespace, observer: Any, group: Any, stop: threading.Event) -> dict[str, Any] | None:
+    """Wait for the loop to close, then measure (``--duration``) or report live until stopped."""
+    deadline = time.monotonic() + ENGAGE_TIMEOUT_S
+    while not stop.is_set():
+        state = observer.latest_state()
+        if state is not None and state.watchdog == "engaged":
+            break
+        dead = group.exited()
+        if dead or time.monotonic() > deadline:
+            why = (
+                f"{', '.join(c.name for c in dead)} exited"
+                if dead
+                else f"no closed loop after {ENGAGE_TIMEOUT_S:.0f} s"
+            )
+            raise UsageError(f"the demo did not start: {why}")
+        time.sleep(0.05)
+    if stop.is_set():
+        return None
+    print("sbw demo: loop closed" + ("" if args.duration else "; Ctrl-C stops"), file=sys.stderr, flush=True)
+    if args.duration is not None:
+        return _measure(args, observer, stop)
+    _live(observer, group, stop)
+    return None
+
+
+def _measure(args: argparse.Namespace, observer: Any, stop: threading.Event) -> dict[str, Any]:
+    from sbw.evaluation import engaged, live_run
+
+    before = observer.status("wheel")
+    observer.clear()
+    stop.wait(args.duration)
+    after = observer.status("wheel")
+    snap = observer.snapshot()
+    controller = snap.status["controller"].state if "controller" in snap.status else args.controller
+    result: dict[str, Any] = live_run(engaged(snap.states)).summary(controller)
+    result["deadline_miss_ratio"] = _miss_ratio(before, after)
+    result["topology"] = args.topology
+    result["duration_s"] = args.duration
+    result["profile"] = args.profile
+    result["nodes_alive"] = sorted(snap.alive)
+    result["node_status"] = {
+        name: {"state": s.state, "metrics": s.metrics, "counters": s.counters} for name, s in snap.status.items()
+    }
+    result["interrupted"] = stop.is_set()
+    return result
+
+
+def _miss_ratio(before: Any, after: Any) -> float | None:
+    """Deadline misses over ticks between two wheel status messages (the measurement window)."""
+    if after is None:
+        return None
+    ticks = after.counters.get("ticks", 0.0) - (before.counters.get("ticks", 0.0) if before else 0.0)
+    misses = after.counters.get("deadline_misses", 0.0) - (
+        before.counters.get("deadline_misses", 0.0) if before else 0.0
+    )
+    return misses / ticks if ticks > 0 else None
+
+
+def _live(observer: Any, group: Any, stop: threading.Event) -> None:
+    from sbw.evaluation import engaged, live_run
+
+    while not stop.wait(1.0):
+        dead = group.exited()
+        if dead:
+            print(f"sbw demo: {', '.join(c.name for c in dead)} exited; stopping", file=sys.stderr)
+            return
+        snap = observer.snapshot()
+        observer.clear()
+        wheel = snap.status.get("wheel")
+        controller = snap.status.get("controller")
+        try:
+            s = live_run(engaged(snap.states)).summary(controller.state if controller else "?")
+        except ValueError:
+            print(f"sbw demo: waiting for the loop (alive: {sorted(snap.alive)})", file=sys.stderr, flush=True)
+            continue
+        delay = s["loop_delay_ms"]
+        print(
+            f"t={wheel.metrics.get('plant_time_s', 0.0) if wheel else 0.0:7.1f}s  "
+            f"{s['controller']:<8} RMS err {s['rms_error_deg']:6.3f} deg  max {s['max_error_deg']:6.3f}  "
+            f"tau {s['rms_torque_nm']:6.2f} Nm  delay p50 {delay['p50'] or 0:5.2f} ms  "
+            f"misses {100 * (wheel.metrics.get('deadline_miss_ratio', 0.0) if wheel else 0.0):5.2f}%  "
+            f"wheel {wheel.state if wheel else '?'}  alive {','.join(sorted(snap.alive))}",
+            flush=True,
+        )
+
+
+def _text(r: dict[str, Any]) -> str:
+    d = r["loop_delay_ms"]
+    return (
+        f"{r['controller']} over {r['topology']}, {r['duration_s']:g} s, {r['samples']} samples: "
+        f"RMS error {r['rms_error_deg']:.3f} deg (max {r['max_error_deg']:.3f}), "
+        f"RMS torque {r['rms_torque_nm']:.3f} Nm\n"
+        f"loop delay p50 {d['p50']:.3f} ms, p99 {d['p99']:.3f} ms, max {d['max']:.3f} ms; "
+        f"deadline misses {100 * (r['deadline_miss_ratio'] or 0):.3f} %"
+    )

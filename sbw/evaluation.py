@@ -1,0 +1,97 @@
+"""Evaluation of a live run from its wheel-state messages, and the inputs to replay it offline.
+
+Pure (no Zenoh). The wheel node reports, for each command it applied, the
+tracking error of the sample that command answered (true angle of sample k
+minus the reference the controller used for k) and its loop delay (sample ->
+actuation on the wheel's clock); each applied command counts once. No clock
+alignment between nodes is needed.
+
+For sim-to-network parity, ``replay_inputs`` pairs each answered sample's
+plant time with the reference (angle, velocity, acceleration) carried by the
+torque command, and with the loop delay the wheel measured.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from sbw.messages import TorqueCommand, WheelState
+
+
+@dataclass(frozen=True)
+class LiveRun:
+    sample_time_s: np.ndarray  # plant time of each answered sample
+    tracking_error_rad: np.ndarray
+    loop_delay_s: np.ndarray
+    applied_torque_nm: np.ndarray  # at every engaged sample
+
+    @property
+    def samples(self) -> int:
+        return len(self.sample_time_s)
+
+    def summary(self, controller: str) -> dict[str, object]:
+        if self.samples == 0:
+            raise ValueError("no engaged samples with an applied command: the loop never closed")
+        error_deg = np.degrees(self.tracking_error_rad)
+        delays_ms = self.loop_delay_s * 1e3
+        p50, p99 = np.percentile(delays_ms, [50, 99])
+        return {
+            "rms_error_deg": float(np.sqrt(np.mean(error_deg**2))),
+            "max_error_deg": float(np.max(np.abs(error_deg))),
+            "rms_torque_nm": float(np.sqrt(np.mean(self.applied_torque_nm**2))),
+            "loop_delay_ms": {"p50": float(p50), "p99": float(p99), "max": float(np.max(delays_ms))},
+            "samples": self.samples,
+            "controller": controller,
+        }
+
+
+def engaged(states: Iterable[WheelState], start_s: float = 0.0, end_s: float = float("inf")) -> list[WheelState]:
+    return [s for s in states if s.watchdog == "engaged" and start_s <= s.plant_time_s < end_s]
+
+
+def live_run(states: Sequence[WheelState]) -> LiveRun:
+    """One row per applied command whose answered sample is among ``states`` (engaged, in order)."""
+    plant_time = {s.seq: s.plant_time_s for s in states}
+    rows: dict[int, tuple[float, float, float]] = {}
+    for s in states:
+        seq = s.applied_sample_seq
+        if seq and seq not in rows and seq in plant_time:
+            rows[seq] = (plant_time[seq], s.tracking_error_rad, s.loop_delay_s)
+    ordered = [rows[seq] for seq in sorted(rows)]
+    return LiveRun(
+        sample_time_s=np.array([r[0] for r in ordered]),
+        tracking_error_rad=np.array([r[1] for r in ordered]),
+        loop_delay_s=np.array([r[2] for r in ordered]),
+        applied_torque_nm=np.array([s.applied_torque_nm for s in states]),
+    )
+
+
+@dataclass(frozen=True)
+class ReplayInputs:
+    """What an offline run needs to reproduce a live one: th^d(t) and the loop delay h(t)."""
+
+    time_s: np.ndarray
+    angle_rad: np.ndarray
+    velocity_rad_s: np.ndarray
+    acceleration_rad_s2: np.ndarray
+    delay_time_s: np.ndarray
+    delay_s: np.ndarray
+
+
+def replay_inputs(states: Sequence[WheelState], commands: Iterable[TorqueCommand]) -> ReplayInputs:
+    plant_time = {s.seq: s.plant_time_s for s in states}
+    refs = sorted(
+        {c.sample_seq: c for c in commands if c.sample_seq in plant_time}.items()
+    )  # one command per answered sample
+    run = live_run(states)
+    return ReplayInputs(
+        time_s=np.array([plant_time[q] for q, _ in refs]),
+        angle_rad=np.array([c.reference_angle_rad for _, c in refs]),
+        velocity_rad_s=np.array([c.reference_velocity_rad_s for _, c in refs]),
+        acceleration_rad_s2=np.array([c.reference_acceleration_rad_s2 for _, c in refs]),
+        delay_time_s=run.sample_time_s,
+        delay_s=run.loop_delay_s,
+    )

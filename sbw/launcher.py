@@ -1,0 +1,107 @@
+"""Start the nodes as separate processes on loopback, and stop them all (SIGTERM, then SIGKILL).
+
+Topologies:
+  p2p     every node a peer listening on its own 127.0.0.1 port and connecting
+          to the others' (multicast scouting off): no router, fewest hops.
+  routed  a Zenoh router process on 127.0.0.1 and every node a client of it:
+          the multi-machine layout (see deploy/).
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Literal
+
+from sbw.zenoh_io import LOOPBACK, ZenohSettings, loopback_mesh
+
+Topology = Literal["p2p", "routed"]
+NODES = ("wheel", "controller", "handwheel", "console")
+
+
+@dataclass(frozen=True, slots=True)
+class Ports:
+    base: int = 7451
+    router: int = 7447
+
+    def of(self, node: str) -> int:
+        return self.base + NODES.index(node)
+
+    def mesh(self) -> dict[str, int]:
+        return {node: self.of(node) for node in NODES}
+
+
+def node_settings(topology: Topology, node: str, ports: Ports) -> ZenohSettings:
+    if topology == "p2p":
+        return loopback_mesh(node, ports.mesh())
+    return ZenohSettings(mode="client", connect=(f"tcp/{LOOPBACK}:{ports.router}",), no_multicast_scouting=True)
+
+
+def observer_settings(topology: Topology, ports: Ports) -> ZenohSettings:
+    """A peer (p2p) or client (routed) that connects and listens nowhere."""
+    if topology == "p2p":
+        endpoints = tuple(f"tcp/{LOOPBACK}:{port}" for port in ports.mesh().values())
+        return ZenohSettings(mode="peer", connect=endpoints, no_multicast_scouting=True)
+    return node_settings(topology, "observer", ports)
+
+
+def router_settings(ports: Ports) -> ZenohSettings:
+    return ZenohSettings(mode="router", listen=(f"tcp/{LOOPBACK}:{ports.router}",), no_multicast_scouting=True)
+
+
+def describe(settings: ZenohSettings) -> str:
+    parts = [settings.mode or "peer"]
+    if settings.listen:
+        parts.append("listen " + ",".join(settings.listen))
+    if settings.connect:
+        parts.append("connect " + ",".join(settings.connect))
+    return "; ".join(parts)
+
+
+@dataclass
+class Child:
+    name: str
+    argv: list[str]
+    where: str
+    process: subprocess.Popen[bytes]
+
+
+@dataclass
+class ProcessGroup:
+    """Children started with ``sbw <command>``; ``stop`` ends them all within ``timeout_s``."""
+
+    children: list[Child] = field(default_factory=list)
+
+    def start(self, name: str, command: Sequence[str], where: str) -> Child:
+        argv = [sys.executable, "-m", "sbw", *command]
+        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        # stdout of a node carries only logs: send it to our stderr, keeping our stdout for --json.
+        process = subprocess.Popen(argv, stdout=sys.stderr.fileno(), stderr=None, env=env, stdin=subprocess.DEVNULL)
+        child = Child(name, argv, where, process)
+        self.children.append(child)
+        return child
+
+    def exited(self) -> list[Child]:
+        return [c for c in self.children if c.process.poll() is not None]
+
+    def stop(self, timeout_s: float = 1.5) -> dict[str, int]:
+        for child in self.children:
+            if child.process.poll() is None:
+                child.process.send_signal(signal.SIGTERM)
+        deadline = time.monotonic() + timeout_s
+        for child in self.children:
+            try:
+                child.process.wait(max(deadline - time.monotonic(), 0.0))
+            except subprocess.TimeoutExpired:
+                child.process.kill()
+                child.process.wait()
+        return {c.name: c.process.returncode for c in self.children}
+
+    def table(self) -> str:
+        width = max((len(c.name) for c in self.children), default=4)
+        return "\n".join(f"  {c.name:<{width}}  pid {c.process.pid:<7} {c.where}" for c in self.children)

@@ -1,0 +1,291 @@
+"""The one message module: typed schemas, JSON codec, validation, JSON Schema per message.
+
+Every message carries ``schema`` (its name), ``version``, ``seq`` (per-publisher
+counter) and ``stamp_ns`` (the publisher's ``time.monotonic_ns()``). A torque
+command also carries the ``sample_seq``/``sample_stamp_ns`` of the wheel-state
+sample it was computed from, so the wheel node measures the loop delay on its
+own clock, with no clock synchronisation between machines.
+
+Wire format: a JSON object, published with Zenoh encoding ``application/json``
+(any Zenoh client can read it). ``decode`` validates everything: a malformed
+payload raises ``MessageError`` (the nodes count and drop it), it never reaches
+a control law or the actuator.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import MISSING, dataclass, field, fields
+from typing import Any, ClassVar, Literal, TypeVar, get_args, get_origin, get_type_hints
+
+M = TypeVar("M", bound="Message")
+
+MAX_PAYLOAD_BYTES = 16_384
+_ANGLE = 1.0e4  # rad: far beyond any steering angle, rejects garbage
+_TORQUE = 1.0e4  # Nm
+_RATE = 1.0e6  # rad/s, rad/s^2
+
+
+class MessageError(ValueError):
+    """A payload that is not a valid message of the expected schema."""
+
+
+def bounded(low: float, high: float, default: Any = MISSING) -> Any:
+    """A dataclass field whose numeric value must lie in [low, high] when decoded."""
+    if default is MISSING:
+        return field(metadata={"bounds": (low, high)})
+    return field(default=default, metadata={"bounds": (low, high)})
+
+
+@dataclass(frozen=True, slots=True)
+class Message:
+    SCHEMA: ClassVar[str] = ""
+    VERSION: ClassVar[int] = 1
+
+    seq: int = bounded(0, 2**63 - 1)
+    stamp_ns: int = bounded(0, 2**63 - 1)
+
+    def encode(self) -> bytes:
+        body = {"schema": self.SCHEMA, "version": self.VERSION}
+        for name in _field_specs(type(self)):
+            body[name] = getattr(self, name)  # shallow: asdict()'s deep copy costs ~5x the JSON dump
+        return json.dumps(body, allow_nan=False, separators=(",", ":")).encode()
+
+    @classmethod
+    def decode(cls: type[M], payload: bytes | bytearray | str) -> M:
+        if len(payload) > MAX_PAYLOAD_BYTES:
+            raise MessageError(f"{cls.SCHEMA}: payload of {len(payload)} bytes exceeds {MAX_PAYLOAD_BYTES}")
+        try:
+            body = json.loads(payload, parse_constant=_reject_constant)
+        except (ValueError, UnicodeDecodeError) as exc:
+            raise MessageError(f"{cls.SCHEMA}: not JSON ({exc})") from None
+        if not isinstance(body, dict):
+            raise MessageError(f"{cls.SCHEMA}: expected a JSON object, got {type(body).__name__}")
+        if body.pop("schema", None) != cls.SCHEMA:
+            raise MessageError(f"expected schema {cls.SCHEMA!r}")
+        if body.pop("version", None) != cls.VERSION:
+            raise MessageError(f"{cls.SCHEMA}: unsupported version (this build reads {cls.VERSION})")
+        spec = _field_specs(cls)
+        missing = [name for name, (_, required, _) in spec.items() if required and name not in body]
+        unknown = sorted(set(body) - set(spec))
+        if missing or unknown:
+            raise MessageError(f"{cls.SCHEMA}: missing {missing or '-'}, unknown {unknown or '-'}")
+        values = {
+            name: _check(cls.SCHEMA, name, kind, bounds, body[name])
+            for name, (kind, _, bounds) in spec.items()
+            if name in body
+        }
+        return cls(**values)
+
+    @classmethod
+    def json_schema(cls) -> dict[str, Any]:
+        """JSON Schema (draft 2020-12) of the wire form, for recordings (Foxglove, PlotJuggler)."""
+        props: dict[str, Any] = {
+            "schema": {"const": cls.SCHEMA},
+            "version": {"const": cls.VERSION},
+        }
+        for name, (kind, _, bounds) in _field_specs(cls).items():
+            props[name] = _schema_of(kind, bounds)
+        return {
+            "$schema": "https://json-schema.org/draft/2020-12/schema",
+            "title": cls.SCHEMA,
+            "type": "object",
+            "properties": props,
+            "required": ["schema", "version", *[n for n, (_, req, _) in _field_specs(cls).items() if req]],
+            "additionalProperties": False,
+        }
+
+
+# -- the messages ------------------------------------------------------------------------------------------
+
+WatchdogState = Literal["waiting", "engaged", "fault"]
+
+
+@dataclass(frozen=True, slots=True)
+class HandwheelCommand(Message):
+    """The driver's command: desired pinion angle th^d with smooth derivatives (key .../handwheel/command)."""
+
+    SCHEMA: ClassVar[str] = "sbw.HandwheelCommand"
+    angle_rad: float = bounded(-_ANGLE, _ANGLE, 0.0)
+    velocity_rad_s: float = bounded(-_RATE, _RATE, 0.0)
+    acceleration_rad_s2: float = bounded(-_RATE, _RATE, 0.0)
+    profile: str = "hold"
+
+
+@dataclass(frozen=True, slots=True)
+class WheelState(Message):
+    """One wheel sample (key .../wheel/state): the encoder reading for control, truth for evaluation."""
+
+    SCHEMA: ClassVar[str] = "sbw.WheelState"
+    plant_time_s: float = bounded(0.0, 1e9, 0.0)
+    measured_angle_rad: float = bounded(-_ANGLE, _ANGLE, 0.0)
+    true_angle_rad: float = bounded(-_ANGLE, _ANGLE, 0.0)
+    true_velocity_rad_s: float = bounded(-_RATE, _RATE, 0.0)
+    applied_torque_nm: float = bounded(-_TORQUE, _TORQUE, 0.0)
+    applied_sample_seq: int = bounded(0, 2**63 - 1, 0)  # sample answered by the applied command (0: none)
+    loop_delay_s: float = bounded(0.0, 1e6, 0.0)  # sample -> actuation of that command, wheel clock
+    reference_angle_rad: float = bounded(-_ANGLE, _ANGLE, 0.0)  # th^d the applied command was computed for
+    tracking_error_rad: float = bounded(-_ANGLE, _ANGLE, 0.0)  # true th of its sample minus that th^d
+    watchdog: WatchdogState = "waiting"
+
+
+@dataclass(frozen=True, slots=True)
+class TorqueCommand(Message):
+    """The controller's torque (key .../controller/torque), answering one wheel-state sample."""
+
+    SCHEMA: ClassVar[str] = "sbw.TorqueCommand"
+    torque_nm: float = bounded(-_TORQUE, _TORQUE, 0.0)
+    sample_seq: int = bounded(0, 2**63 - 1, 0)
+    sample_stamp_ns: int = bounded(0, 2**63 - 1, 0)
+    reference_angle_rad: float = bounded(-_ANGLE, _ANGLE, 0.0)
+    reference_velocity_rad_s: float = bounded(-_RATE, _RATE, 0.0)
+    reference_acceleration_rad_s2: float = bounded(-_RATE, _RATE, 0.0)
+    estimated_velocity_rad_s: float = bounded(-_RATE, _RATE, 0.0)
+    controller: str = ""
+    surface: float = bounded(-1e12, 1e12, 0.0)
+    saturated: bool = False
+    gains: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass(frozen=True, slots=True)
+class NodeStatus(Message):
+    """About 10 Hz per node (key .../status/<node>): state, rates and counters."""
+
+    SCHEMA: ClassVar[str] = "sbw.NodeStatus"
+    node: str = ""
+    state: str = ""
+    uptime_s: float = bounded(0.0, 1e9, 0.0)
+    metrics: dict[str, float] = field(default_factory=dict)
+    counters: dict[str, float] = field(default_factory=dict)
+    detail: str = ""
+
+
+@dataclass(frozen=True, slots=True)
+class ControllerSelection(Message):
+    """Runtime choice of law and gains (key .../controller/select), sent by the console or the CLI."""
+
+    SCHEMA: ClassVar[str] = "sbw.ControllerSelection"
+    controller: str = ""
+    gains: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass(frozen=True, slots=True)
+class HandwheelSetting(Message):
+    """Runtime choice of reference (key .../handwheel/set): a profile spec or a manual target angle."""
+
+    SCHEMA: ClassVar[str] = "sbw.HandwheelSetting"
+    profile: str = "manual"  # a profile spec (see handwheel_node.profiles.parse_profile) or "manual"
+    target_angle_rad: float = bounded(-_ANGLE, _ANGLE, 0.0)
+
+
+ALL_MESSAGES: tuple[type[Message], ...] = (
+    HandwheelCommand,
+    WheelState,
+    TorqueCommand,
+    NodeStatus,
+    ControllerSelection,
+    HandwheelSetting,
+)
+
+
+# -- validation machinery ------------------------------------------------------------------------------------
+
+_MAX_MAP_ENTRIES = 64
+_MAX_STRING = 256
+
+
+def _reject_constant(token: str) -> None:
+    raise ValueError(f"{token} is not allowed")
+
+
+def _field_specs(cls: type[Message]) -> dict[str, tuple[Any, bool, tuple[float, float] | None]]:
+    cached = _SPEC_CACHE.get(cls)
+    if cached is None:
+        hints = get_type_hints(cls)
+        cached = {
+            f.name: (
+                hints[f.name],
+                f.default is MISSING and f.default_factory is MISSING,
+                f.metadata.get("bounds"),
+            )
+            for f in fields(cls)
+        }
+        _SPEC_CACHE[cls] = cached
+    return cached
+
+
+_SPEC_CACHE: dict[type, dict[str, tuple[Any, bool, tuple[float, float] | None]]] = {}
+
+
+def _check(schema: str, name: str, kind: Any, bounds: tuple[float, float] | None, value: Any) -> Any:
+    where = f"{schema}.{name}"
+    if kind is bool:
+        if not isinstance(value, bool):
+            raise MessageError(f"{where}: expected true/false")
+        return value
+    if kind is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise MessageError(f"{where}: expected an integer")
+        return _in_bounds(where, value, bounds)
+    if kind is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise MessageError(f"{where}: expected a number")
+        value = float(value)
+        if not math.isfinite(value):
+            raise MessageError(f"{where}: not finite")
+        return _in_bounds(where, value, bounds)
+    if kind is str:
+        if not isinstance(value, str) or len(value) > _MAX_STRING:
+            raise MessageError(f"{where}: expected a string of at most {_MAX_STRING} characters")
+        return value
+    if get_origin(kind) is Literal:
+        if value not in get_args(kind):
+            raise MessageError(f"{where}: expected one of {list(get_args(kind))}")
+        return value
+    if get_origin(kind) is dict:
+        if not isinstance(value, dict) or len(value) > _MAX_MAP_ENTRIES:
+            raise MessageError(f"{where}: expected an object of at most {_MAX_MAP_ENTRIES} numbers")
+        out = {}
+        for key, item in value.items():
+            if len(key) > _MAX_STRING:
+                raise MessageError(f"{where}: key too long")
+            out[key] = _check(schema, f"{name}[{key}]", float, None, item)
+        return out
+    raise TypeError(f"{where}: unsupported field type {kind!r}")  # a programming error, not bad input
+
+
+def _in_bounds(where: str, value: float, bounds: tuple[float, float] | None) -> Any:
+    if bounds is not None and not bounds[0] <= value <= bounds[1]:
+        raise MessageError(f"{where}: {value} outside [{bounds[0]}, {bounds[1]}]")
+    return value
+
+
+def _schema_of(kind: Any, bounds: tuple[float, float] | None) -> dict[str, Any]:
+    if kind is bool:
+        return {"type": "boolean"}
+    if kind in (int, float):
+        out: dict[str, Any] = {"type": "integer" if kind is int else "number"}
+        if bounds is not None:
+            out.update(minimum=bounds[0], maximum=bounds[1])
+        return out
+    if kind is str:
+        return {"type": "string", "maxLength": _MAX_STRING}
+    if get_origin(kind) is Literal:
+        return {"enum": list(get_args(kind))}
+    if get_origin(kind) is dict:
+        return {"type": "object", "additionalProperties": {"type": "number"}, "maxProperties": _MAX_MAP_ENTRIES}
+    raise TypeError(f"unsupported field type {kind!r}")
+
+
+__all__ = [
+    "ALL_MESSAGES",
+    "ControllerSelection",
+    "HandwheelCommand",
+    "HandwheelSetting",
+    "Message",
+    "MessageError",
+    "NodeStatus",
+    "TorqueCommand",
+    "WheelState",
+]

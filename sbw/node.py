@@ -1,0 +1,76 @@
+"""What every node adapter shares: session + liveliness token + status publisher, and decode-or-count."""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from typing import TypeVar
+
+import zenoh
+
+from sbw.keys import Keys
+from sbw.messages import Message, MessageError, NodeStatus
+from sbw.zenoh_io import ZenohSettings, open_session, status_publisher
+
+M = TypeVar("M", bound=Message)
+
+
+@dataclass
+class NodeIO:
+    name: str
+    keys: Keys
+    session: zenoh.Session
+    started_s: float = field(default_factory=time.monotonic)
+    rejected: dict[str, int] = field(default_factory=dict)
+    _status_seq: int = 0
+    _status_pub: zenoh.Publisher | None = None
+
+    def decode(self, cls: type[M], payload: bytes | None) -> M | None:
+        """Decode a payload, or count it as rejected (by schema) and return None. Never raises."""
+        if payload is None:
+            return None
+        try:
+            return cls.decode(payload)
+        except MessageError:
+            self.count_rejected(cls.SCHEMA)
+            return None
+
+    def count_rejected(self, schema: str) -> None:
+        """A message that decoded but was refused (a bad selection or setting), or did not decode."""
+        self.rejected[schema] = self.rejected.get(schema, 0) + 1
+
+    def publish_status(
+        self, state: str, metrics: Mapping[str, float], counters: Mapping[str, float], detail: str = ""
+    ) -> None:
+        if self._status_pub is None:
+            self._status_pub = status_publisher(self.session, self.keys.status(self.name))
+        values = dict(counters)
+        values.update({f"rejected.{schema}": n for schema, n in self.rejected.items()})
+        self._status_seq += 1
+        status = NodeStatus(
+            seq=self._status_seq,
+            stamp_ns=time.monotonic_ns(),
+            node=self.name,
+            state=state,
+            uptime_s=time.monotonic() - self.started_s,
+            metrics={k: float(v) for k, v in metrics.items()},
+            counters={k: float(v) for k, v in values.items()},
+            detail=detail,
+        )
+        self._status_pub.put(status.encode())
+
+
+@contextmanager
+def node_io(name: str, settings: ZenohSettings, keys: Keys) -> Iterator[NodeIO]:
+    """Open the session, declare the node's liveliness token; close everything on exit."""
+    session = open_session(settings, name)
+    try:
+        token = session.liveliness().declare_token(keys.alive(name))
+        print(f"[{name}] up: zenoh id {session.zid()}, keys under {keys.prefix}/", file=sys.stderr, flush=True)
+        yield NodeIO(name, keys, session)
+        token.undeclare()
+    finally:
+        session.close()

@@ -1,0 +1,165 @@
+"""Node runtime: stop signals, absolute-deadline rate keeping, rolling statistics, status cadence.
+
+One timing module for every node (openpilot's ``realtime.py`` idea): loops are
+scheduled on absolute deadlines of ``time.monotonic_ns()``, so lateness never
+accumulates. A tick is released at t0 + k T and must complete (``done()``)
+before its implicit deadline, the next release t0 + (k + 1) T; one that
+completes later is a deadline miss. Releases more than one period in the past
+are skipped, counted as misses too, rather than run in a burst.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+import threading
+import time
+from collections import deque
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+
+import numpy as np
+
+NS = 1_000_000_000
+
+
+def request_realtime(node: str, priority: int) -> bool:
+    """SCHED_FIFO at ``priority`` (1-99) for this thread and the threads it starts later: call it first.
+
+    Without permission (not root, no CAP_SYS_NICE) or on another OS the node
+    keeps normal priority and says so on stderr. ``priority <= 0``: not asked.
+    """
+    if priority <= 0:
+        return False
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(min(priority, 99)))
+    except (AttributeError, OSError) as exc:
+        print(f"[{node}] normal priority: SCHED_FIFO {priority} not available ({exc})", file=sys.stderr, flush=True)
+        return False
+    return True
+
+
+@contextmanager
+def stop_on_signals() -> Iterator[threading.Event]:
+    """An Event set by SIGINT or SIGTERM (handlers restored on exit); the loop checks it and returns."""
+    stop = threading.Event()
+    previous = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+    for sig in previous:
+        signal.signal(sig, lambda *_: stop.set())
+    try:
+        yield stop
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+class RollingStats:
+    """Percentiles over the last ``window`` values."""
+
+    def __init__(self, window: int = 5000) -> None:
+        self._values: deque[float] = deque(maxlen=window)
+
+    def add(self, value: float) -> None:
+        self._values.append(value)
+
+    def __len__(self) -> int:
+        return len(self._values)
+
+    def percentiles(self, *qs: float) -> list[float]:
+        if not self._values:
+            return [0.0 for _ in qs]
+        return [float(v) for v in np.percentile(np.fromiter(self._values, float), qs)]
+
+    def maximum(self) -> float:
+        return max(self._values, default=0.0)
+
+
+@dataclass
+class RateKeeper:
+    """Wakes at t0 + k T. ``wait()`` returns the lateness of the tick in ns.
+
+    Sleeps until ``spin_s`` before the deadline, then yields in a short spin,
+    which holds 1 kHz within tens of microseconds on Linux. ``wake`` (an Event)
+    lets an input interrupt the wait: ``wait`` then returns None early and the
+    caller handles the input and calls ``wait`` again for the same deadline.
+    """
+
+    period_s: float
+    spin_s: float = 0.0
+    ticks: int = 0
+    misses: int = 0
+    skipped: int = 0
+    lateness_ns: RollingStats = field(default_factory=RollingStats)
+    _period_ns: int = 0
+    _next_ns: int = 0
+
+    def __post_init__(self) -> None:
+        if self.period_s <= 0.0:
+            raise ValueError(f"period must be positive, got {self.period_s}")
+        self._period_ns = round(self.period_s * NS)
+        self._next_ns = time.monotonic_ns() + self._period_ns
+        self._release_ns = self._next_ns
+
+    @property
+    def deadline_ns(self) -> int:
+        return self._next_ns
+
+    def restart(self) -> None:
+        self._next_ns = time.monotonic_ns() + self._period_ns
+
+    def wait(self, wake: threading.Event | None = None) -> int | None:
+        spin_ns = round(self.spin_s * NS)
+        while True:
+            remaining = self._next_ns - time.monotonic_ns()
+            if remaining <= 0:
+                break
+            if wake is not None and wake.is_set():
+                return None
+            if remaining > spin_ns:
+                timeout = (remaining - spin_ns) / NS
+                if wake is not None:
+                    wake.wait(timeout)
+                else:
+                    time.sleep(timeout)
+            else:
+                time.sleep(0)
+        now = time.monotonic_ns()
+        self._release_ns = self._next_ns
+        lateness = now - self._release_ns
+        self.ticks += 1
+        self.lateness_ns.add(lateness)
+        self._next_ns += self._period_ns
+        if now - self._next_ns > self._period_ns:  # fell more than a period behind: realign, count the skips
+            behind = (now - self._next_ns) // self._period_ns
+            self.skipped += int(behind)
+            self.misses += int(behind)
+            self._next_ns += behind * self._period_ns
+        return lateness
+
+    def done(self) -> None:
+        """The tick's work is complete: a miss if that is after its deadline (release + period)."""
+        if time.monotonic_ns() > self._release_ns + self._period_ns:
+            self.misses += 1
+
+    @property
+    def miss_ratio(self) -> float:
+        """Missed deadlines over released ticks (skipped releases count as both)."""
+        released = self.ticks + self.skipped
+        return self.misses / released if released else 0.0
+
+
+@dataclass
+class Cadence:
+    """True about every ``period_s`` (status messages at ~10 Hz)."""
+
+    period_s: float = 0.1
+    _next: float = 0.0
+
+    def due(self, now_s: float | None = None) -> bool:
+        now = time.monotonic() if now_s is None else now_s
+        if now >= self._next:
+            self._next = now + self.period_s
+            return True
+        return False

@@ -1,0 +1,232 @@
+"""The ``sbw sim`` and ``sbw bound`` command line, run as a real subprocess.
+
+``--json`` must print exactly one JSON object on stdout; a bad argument must
+be exactly one line on stderr with exit status 2 and no traceback. The thesis
+commands carry the thesis values beside the measured ones and write their PNG
+figures where ``--figures`` says. All commands of this module are started
+once, in parallel, by a module-scoped fixture (they are deterministic).
+
+The entry point is ``python -m sbw`` (``sbw/__main__.py``, the same as the
+``sbw`` console script).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import subprocess
+import sys
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import pytest
+
+from controller_node.delay_bound import delay_bounds
+
+REPO = Path(__file__).resolve().parents[1]
+RUN = ["sim", "run", "--json", "--duration", "2"]
+
+COMMANDS: dict[str, list[str]] = {
+    "run": RUN,
+    "encoder": [*RUN, "--sensor", "encoder"],
+    "delay_thesis": [*RUN, "--delay", "thesis"],
+    "delay_const": [*RUN, "--delay", "const:0.005"],
+    "torque_limit": [*RUN, "--torque-limit", "20"],
+    "gain": [*RUN, "--gain", "lambda_=50"],
+    "bad_delay": [*RUN, "--delay", "bogus"],
+    "bad_controller": [*RUN, "--controller", "nope"],
+    "bad_amplitude": [*RUN, "--amplitude", "x"],
+    "bad_gain_form": [*RUN, "--gain", "lambda_"],
+    "bad_gain_name": [*RUN, "--gain", "nope=1"],
+    "bound": ["bound", "--json"],
+    "bad_q": ["bound", "--Q", "1,2"],
+    "ch2": ["sim", "thesis-ch2", "--json", "--no-figures", "--duration", "3"],
+    "ch3": ["sim", "thesis-ch3", "--json", "--no-figures", "--duration", "3"],
+    "ch2_figures": ["sim", "thesis-ch2", "--json", "--duration", "1", "--figures", "{tmp}/ch2"],
+    "ch3_figures": ["sim", "thesis-ch3", "--json", "--duration", "1", "--figures", "{tmp}/ch3"],
+}
+BAD = ["bad_delay", "bad_controller", "bad_amplitude", "bad_gain_form", "bad_gain_name", "bad_q"]
+
+
+def sbw(args: list[str]) -> subprocess.CompletedProcess[str]:
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    return subprocess.run(
+        [sys.executable, "-m", "sbw", *args], cwd=REPO, env=env, capture_output=True, text=True, timeout=300
+    )
+
+
+@pytest.fixture(scope="module")
+def cli(tmp_path_factory) -> dict[str, subprocess.CompletedProcess[str]]:
+    tmp = tmp_path_factory.mktemp("figures")
+    commands = {key: [a.replace("{tmp}", str(tmp)) for a in args] for key, args in COMMANDS.items()}
+    with ThreadPoolExecutor(max_workers=max(2, os.cpu_count() or 2)) as pool:
+        futures = {key: pool.submit(sbw, args) for key, args in commands.items()}
+        return {key: future.result() for key, future in futures.items()}
+
+
+def payload(proc: subprocess.CompletedProcess[str]) -> dict:
+    """The one JSON object on stdout of a successful --json command."""
+    assert proc.returncode == 0, proc.stderr
+    assert "Traceback" not in proc.stderr
+    lines = proc.stdout.splitlines()
+    assert len(lines) == 1, proc.stdout
+    value = json.loads(lines[0])
+    assert isinstance(value, dict)
+    return value
+
+
+# --- sim run ---------------------------------------------------------------------------------------
+
+
+def test_run_json_has_the_metrics(cli):
+    p = payload(cli["run"])
+    assert p["controller"] == "adaptive"
+    for key in ("rms_error_deg", "rms_torque_nm", "max_error_deg"):
+        assert isinstance(p[key], float) and p[key] >= 0.0
+    assert p["rms_error_deg"] < 1.0  # the lambda = 100 law tracks sin(t)
+    assert p["diverged_at_s"] is None
+    assert p["conditions"]["duration_s"] == 2.0
+    assert set(p["final_gains"]) == {"K0", "K1"}
+
+
+@pytest.mark.parametrize(
+    ("key", "field", "value"),
+    [
+        ("encoder", "sensor", "encoder"),
+        ("delay_thesis", "delay", "thesis"),
+        ("delay_const", "delay", "const:0.005"),
+        ("torque_limit", "torque_limit_nm", 20.0),
+        ("gain", "gains", {"lambda_": "50"}),
+    ],
+)
+def test_run_options_work(cli, key, field, value):
+    p = payload(cli[key])
+    assert p["conditions"][field] == value
+    assert p["diverged_at_s"] is None
+    assert p["rms_error_deg"] < 5.0
+
+
+def test_run_options_change_the_result(cli):
+    base = payload(cli["run"])["rms_error_deg"]
+    for key in ("encoder", "delay_const", "torque_limit", "gain"):
+        assert payload(cli[key])["rms_error_deg"] != base, key
+    assert payload(cli["gain"])["rms_error_deg"] > base  # lambda = 50 tracks worse than 100 (Table 2)
+
+
+def test_torque_limit_bounds_the_rms_torque(cli):
+    assert payload(cli["torque_limit"])["rms_torque_nm"] <= 20.0
+
+
+@pytest.mark.parametrize("key", BAD)
+def test_bad_arguments_are_one_line_exit_2(cli, key):
+    proc = cli[key]
+    assert proc.returncode == 2, (proc.returncode, proc.stderr)
+    assert "Traceback" not in proc.stderr
+    assert len(proc.stderr.splitlines()) == 1, proc.stderr
+    assert "error" in proc.stderr
+    assert proc.stdout == ""
+
+
+def test_bad_argument_messages_name_the_problem(cli):
+    assert "bogus" in cli["bad_delay"].stderr
+    assert "nope" in cli["bad_controller"].stderr
+    assert "--amplitude" in cli["bad_amplitude"].stderr
+    assert "NAME=VALUE" in cli["bad_gain_form"].stderr
+    assert "unknown parameter" in cli["bad_gain_name"].stderr
+    assert "--Q" in cli["bad_q"].stderr
+
+
+# --- bound -----------------------------------------------------------------------------------------
+
+
+def test_bound_json(cli):
+    p = payload(cli["bound"])
+    report = delay_bounds()
+    assert p["artdc_max_delay_s"] == pytest.approx(report.artdc_max_delay_s, rel=1e-12)
+    assert p["arolc_max_delay_s"] == pytest.approx(report.arolc_max_delay_s, rel=1e-12)
+    assert p["artdc_max_delay_s"] == pytest.approx(0.1791, abs=1e-4)
+    assert p["arolc_max_delay_s"] == pytest.approx(0.1267, abs=1e-4)
+    assert p["lemma_3_4_conditions_hold"] is True
+    assert p["omega_condition_holds"] is True
+    assert p["params"] == {"K": 1.0, "omega": 0.5, "eta": 0.7, "r": 1.01, "Q": [1.0, 0.0, 0.0, 1.0]}
+
+
+# --- thesis experiments ------------------------------------------------------------------------------
+
+
+def test_thesis_ch2_rows(cli):
+    p = payload(cli["ch2"])
+    rows = p["rows"]
+    assert [(r["controller"], r["lambda"]) for r in rows] == [("asmc", 100.0), ("adaptive", 100.0), ("adaptive", 50.0)]
+    thesis = [(r["thesis_rms_error_deg"], r["thesis_rms_torque_nm"]) for r in rows]
+    assert thesis == [(0.785, 11.067), (0.517, 6.957), (0.697, 6.196)]
+    # the improvements Table 2 prints in brackets: 34.14 %, 37.13 %, 11.21 %, 44.01 %
+    assert rows[1]["thesis_error_improvement_pct"] == pytest.approx(34.14, abs=0.01)
+    assert rows[1]["thesis_torque_improvement_pct"] == pytest.approx(37.13, abs=0.01)
+    assert rows[2]["thesis_error_improvement_pct"] == pytest.approx(11.21, abs=0.01)
+    assert rows[2]["thesis_torque_improvement_pct"] == pytest.approx(44.01, abs=0.01)
+    assert "error_improvement_pct" not in rows[0]
+    for r in rows:
+        assert r["diverged_at_s"] is None and r["rms_error_deg"] > 0.0
+    assert rows[1]["rms_error_deg"] < rows[2]["rms_error_deg"] < rows[0]["rms_error_deg"]
+    assert p["ordering"]["lambda100_beats_asmc_on_error"] is True
+    assert p["ordering"]["lambda50_more_error_than_lambda100"] is True
+    assert p["assumptions"]["duration_s"] == 3.0
+    assert "figures" not in p
+
+
+def test_thesis_ch3_rows(cli):
+    p = payload(cli["ch3"])
+    rows = p["rows"]
+    assert [(r["controller"], r["variant"]) for r in rows] == [
+        ("arolc", "as_written"),
+        ("artdc", "as_written"),
+        ("arolc", "tuned"),
+        ("artdc", "tuned"),
+    ]
+    for r in rows:
+        assert r["rms_error_deg"] > 0.0 and r["diverged_at_s"] is None
+        assert ("error_improvement_pct" in r) == (r["controller"] == "artdc")  # over AROLC of the same variant
+    assert set(p["delay_bounds"]) == {"as_written", "tuned"}
+    assert p["delay_bounds"]["as_written"]["artdc_max_delay_s"] == pytest.approx(0.1791, abs=1e-4)
+    assert p["delay_bounds"]["tuned"]["omega"] == 20.0
+    assert p["assumptions"]["delay"] == "thesis"
+    assert "figures" not in p
+
+
+@pytest.mark.parametrize("key", ["ch2", "ch3"])
+def test_assumption_notes_state_the_duration_that_was_run(cli, key):
+    """BUG: with ``--duration 3`` the notes still say "20 s".
+
+    sim.scenarios promises "the assumptions printed beside the results are
+    exactly the ones used"; CH2_NOTES/CH3_NOTES["duration"] are fixed strings
+    ("20 s: not stated in the thesis") merged in whatever --duration was.
+    """
+    assumptions = payload(cli[key])["assumptions"]
+    stated = [float(x) for x in re.findall(r"(\d+(?:\.\d+)?) s\b", assumptions["duration"])]
+    assert all(d == assumptions["duration_s"] for d in stated), assumptions["duration"]
+
+
+@pytest.mark.parametrize(
+    ("key", "names"),
+    [
+        ("ch2_figures", ["ch2_tracking.png", "ch2_gains.png", "ch2_lambda.png"]),
+        (
+            "ch3_figures",
+            [
+                f"ch3_{v}_{kind}.png"
+                for v in ("as_written", "tuned")
+                for kind in ("tracking", "gammas", "beta_rho", "state")
+            ],
+        ),
+    ],
+)
+def test_figures_are_written(cli, key, names):
+    p = payload(cli[key])
+    paths = [Path(f) for f in p["figures"]]
+    assert sorted(path.name for path in paths) == sorted(names)
+    for path in paths:
+        assert path.is_file() and path.stat().st_size > 1000
+        assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        assert path.parent.name == key.split("_")[0]  # inside the --figures folder

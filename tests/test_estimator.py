@@ -1,0 +1,257 @@
+"""Kalman velocity estimator (``controller_node.estimator``, filterpy) alone and in the closed loop.
+
+Alone: the filterpy-based estimator against an independent numpy Kalman filter
+whose discrete F and Q come from Van Loan's matrix exponential (cv, ca), over
+variable dt and missing samples; predict-only steps against the model's exact
+motion (including the torque-input model's zero-order-hold response); the first
+sample initialising the angle. In the loop: with the encoder, the estimate's
+velocity error is well below the finite difference of the same samples.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+from scipy.linalg import expm
+
+from controller_node.adaptive import AdaptiveController
+from controller_node.estimator import EstimatorParams, VelocityEstimator, finite_difference_velocity
+from handwheel_node.profiles import Sine
+from sim.closed_loop import ClosedLoop, SimConfig, simulate
+from wheel_node.plant import SbwPlant
+from wheel_node.sensor import Encoder, EncoderParams
+
+
+def covariance(est: VelocityEstimator) -> np.ndarray:
+    """The filter's covariance (filterpy's ``P``); the estimator exposes no public accessor."""
+    return np.array(est._kf.P, dtype=float)
+
+
+def van_loan(dim: int, dt: float, q: float) -> tuple[np.ndarray, np.ndarray]:
+    """Discrete (F, Q) of an integrator chain of ``dim`` states driven by white noise of PSD q."""
+    a = np.eye(dim, k=1)
+    g = np.zeros((dim, 1))
+    g[-1, 0] = 1.0
+    m = np.zeros((2 * dim, 2 * dim))
+    m[:dim, :dim] = -a
+    m[:dim, dim:] = q * g @ g.T
+    m[dim:, dim:] = a.T
+    c = expm(m * dt)
+    f = c[dim:, dim:].T
+    return f, f @ c[:dim, dim:]
+
+
+class ReferenceKalman:
+    """Textbook linear Kalman filter (Joseph-form update) that starts at its first sample."""
+
+    def __init__(self, params: EstimatorParams, p0: np.ndarray) -> None:
+        self.dim = 2 if params.model == "cv" else 3
+        self.q = params.process_noise_psd
+        self.r = params.measurement_std_rad**2 + params.resolution_rad**2 / 12.0
+        self.p0 = p0
+        self.x: np.ndarray | None = None
+
+    def step(self, z: float | None, dt: float) -> tuple[float, float]:
+        if self.x is None:
+            if z is not None:
+                self.x = np.zeros(self.dim)
+                self.x[0] = z
+                self.p = self.p0.copy()
+                return z, 0.0
+            self.x, self.p = np.zeros(self.dim), self.p0.copy()
+        if dt > 0.0:
+            f, q = van_loan(self.dim, dt, self.q)
+            self.x = f @ self.x
+            self.p = f @ self.p @ f.T + q
+        if z is not None:
+            h = np.eye(1, self.dim)
+            s = (h @ self.p @ h.T)[0, 0] + self.r
+            k = (self.p @ h.T)[:, 0] / s
+            self.x = self.x + k * (z - self.x[0])
+            i_kh = np.eye(self.dim) - np.outer(k, h)
+            self.p = i_kh @ self.p @ i_kh.T + self.r * np.outer(k, k)
+        return float(self.x[0]), float(self.x[1])
+
+
+@pytest.mark.parametrize(("model", "q"), [("cv", 30.0), ("cv", 1e4), ("ca", 1e6)])
+def test_matches_an_independent_kalman_filter(model, q):
+    params = EstimatorParams(model=model, process_noise_psd=q)
+    est = VelocityEstimator(params)
+    # the estimator's documented start: P0 = diag(R, 1, 100) (angle variance = measurement variance)
+    p0 = np.diag([params.measurement_variance, 1.0, 100.0][: 2 if model == "cv" else 3])
+    ref = ReferenceKalman(params, p0)
+    rng = np.random.default_rng(1)
+    dts = np.tile([1e-3, 2e-3, 0.5e-3, 1.5e-3, 0.0], 300)
+    times = np.cumsum(dts)
+    ours, theirs = [], []
+    for k, (t, dt) in enumerate(zip(times, dts, strict=True)):
+        z = None if k % 7 == 3 else 0.5 * math.sin(2.0 * t) + 2e-4 * rng.standard_normal()
+        ours.append(est.step(z, float(dt)))
+        theirs.append(ref.step(z, float(dt)))
+    ours_a = np.array(ours)
+    assert_allclose(ours_a, np.array(theirs), rtol=1e-8, atol=1e-10)
+    half = len(dts) // 2  # and it does estimate th' = cos(2t)
+    assert np.sqrt(np.mean((ours_a[half:, 1] - np.cos(2.0 * times[half:])) ** 2)) < 0.5
+
+
+def test_first_sample_initialises_the_angle():
+    est = VelocityEstimator(EstimatorParams(model="cv"))
+    assert not est.initialised
+    assert est.step(0.75, 1e-3) == (0.75, 0.0)
+    assert est.initialised
+    est.reset()
+    assert not est.initialised
+    est.step(None, 1e-3)  # a missing sample does not initialise
+    assert not est.initialised
+    assert est.step(-0.3, 1e-3) == (-0.3, 0.0)
+
+
+def test_initial_angle_given_up_front():
+    est = VelocityEstimator(EstimatorParams(model="ca"), initial_angle=0.2)
+    assert est.initialised and (est.angle, est.velocity) == (0.2, 0.0)
+    angle, _ = est.step(0.2, 1e-3)  # a normal update, not a re-initialisation
+    assert angle == pytest.approx(0.2)
+
+
+def ramp_estimator(params: EstimatorParams, slope: float = 0.3) -> VelocityEstimator:
+    est = VelocityEstimator(params)
+    for k in range(2000):
+        est.step(0.1 + slope * k * 1e-3, 1e-3)
+    return est
+
+
+def test_missing_sample_predicts_only_cv():
+    params = EstimatorParams(model="cv", process_noise_psd=30.0)
+    est = ramp_estimator(params)
+    x0, v0, p_before = est.angle, est.velocity, covariance(est)
+    assert v0 == pytest.approx(0.3, rel=1e-3)
+    dt = 0.01
+    assert est.step(None, dt) == (pytest.approx(x0 + v0 * dt, rel=1e-12), pytest.approx(v0, rel=1e-12))
+    f, q = van_loan(2, dt, params.process_noise_psd)
+    p_after = covariance(est)
+    assert_allclose(p_after, f @ p_before @ f.T + q, rtol=1e-10)
+    assert np.all(np.diag(p_after) > np.diag(p_before))
+
+
+def test_missing_sample_predicts_only_ca():
+    est = VelocityEstimator(EstimatorParams(model="ca", process_noise_psd=1e6))
+    for k in range(2000):  # th = 0.1 + 0.3 t + 0.5 t^2: th'' = 1
+        t = k * 1e-3
+        est.step(0.1 + 0.3 * t + 0.5 * t * t, 1e-3)
+    x0, v0, a0 = (float(v) for v in est._kf.x[:, 0])
+    p_before = covariance(est)
+    dt = 5e-3
+    angle, velocity = est.step(None, dt)
+    assert angle == pytest.approx(x0 + v0 * dt + 0.5 * a0 * dt * dt, rel=1e-12)
+    assert velocity == pytest.approx(v0 + a0 * dt, rel=1e-12)
+    assert np.all(np.diag(covariance(est)) > np.diag(p_before))
+
+
+def test_torque_input_prediction_is_the_nominal_plant_response():
+    """Predict-only from rest under a held torque u: th'' = (u - B th') / J solved in closed form."""
+    j, b_visc, u = 0.14, 0.8, 2.0
+    est = VelocityEstimator(EstimatorParams(model="cv", torque_input=True), initial_angle=0.0)
+    dt, n = 1e-3, 500
+    for _ in range(n):
+        est.step(None, dt, torque=u)
+    t, b = n * dt, b_visc / j
+    assert est.velocity == pytest.approx(u / b_visc * (1.0 - math.exp(-b * t)), rel=1e-10)
+    assert est.angle == pytest.approx(u / b_visc * (t - (1.0 - math.exp(-b * t)) / b), rel=1e-10)
+
+
+def test_torque_is_ignored_without_torque_input():
+    a = VelocityEstimator(EstimatorParams(model="cv"), initial_angle=0.0)
+    b = VelocityEstimator(EstimatorParams(model="cv"), initial_angle=0.0)
+    assert a.step(None, 1e-3, torque=5.0) == b.step(None, 1e-3, torque=0.0)
+
+
+def test_variable_dt_tracks_a_ramp():
+    est = VelocityEstimator(EstimatorParams(model="cv", process_noise_psd=30.0))
+    t = 0.0
+    dts = np.tile([0.5e-3, 1e-3, 3e-3, 1.7e-3], 600)
+    for dt in dts:
+        t += dt
+        est.step(0.1 + 0.3 * t, float(dt))
+    assert est.velocity == pytest.approx(0.3, abs=1e-3)
+    assert est.angle == pytest.approx(0.1 + 0.3 * t, abs=1e-5)
+
+
+def test_zero_dt_is_an_update_without_prediction():
+    est = VelocityEstimator(EstimatorParams(model="cv"), initial_angle=0.0)
+    p0 = covariance(est)
+    angle, _ = est.step(0.001, 0.0)
+    assert 0.0 < angle < 0.001
+    assert covariance(est)[0, 0] < p0[0, 0]
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"model": "cj"},
+        {"model": "ca", "torque_input": True},
+        {"process_noise_psd": 0.0},
+        {"measurement_std_rad": -1e-4},
+        {"resolution_rad": 0.0},
+    ],
+)
+def test_params_validation(kwargs):
+    with pytest.raises(ValueError):
+        EstimatorParams(**kwargs)
+
+
+def test_measurement_variance_is_noise_plus_quantisation():
+    p = EstimatorParams(measurement_std_rad=3e-4, resolution_rad=1e-3)
+    assert p.measurement_variance == pytest.approx(9e-8 + 1e-6 / 12.0)
+
+
+def test_finite_difference_velocity():
+    assert_allclose(finite_difference_velocity(np.array([0.0, 1.0, 3.0, 2.0]), 0.5), [0.0, 2.0, 4.0, -2.0])
+
+
+# --- in the closed loop --------------------------------------------------------------------------------
+
+
+def encoder_loop(estimator: VelocityEstimator, seed: int = 0) -> ClosedLoop:
+    return ClosedLoop(
+        SbwPlant(), AdaptiveController(), Sine(), sensor=Encoder(EncoderParams(seed=seed)), estimator=estimator
+    )
+
+
+def test_encoder_needs_an_estimator():
+    with pytest.raises(ValueError, match="estimator"):
+        ClosedLoop(SbwPlant(), AdaptiveController(), Sine(), sensor=Encoder())
+
+
+@pytest.mark.parametrize(
+    "params",
+    [
+        EstimatorParams(model="cv"),
+        EstimatorParams(model="ca", process_noise_psd=1e6),
+        EstimatorParams(model="cv", torque_input=True),
+    ],
+    ids=["cv", "ca", "cv+torque_input"],
+)
+def test_every_model_closes_the_loop(params):
+    res = simulate(encoder_loop(VelocityEstimator(params)), SimConfig(duration_s=2.0))
+    assert res.diverged_at_s is None
+    assert np.all(np.isfinite(res.measured_velocity))
+    assert res.metrics().rms_error_deg < 2.0
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_in_loop_velocity_error_is_3x_below_finite_difference(seed):
+    config = SimConfig(duration_s=5.0)
+    res = simulate(encoder_loop(VelocityEstimator(), seed), config)
+    assert res.diverged_at_s is None
+    skip = slice(100, None)
+    truth = res.velocity[skip]
+    kf_rms = np.sqrt(np.mean((res.measured_velocity[skip] - truth) ** 2))
+    fd = finite_difference_velocity(res.sensor_angle, config.controller_period_s)
+    fd_rms = np.sqrt(np.mean((fd[skip] - truth) ** 2))
+    assert fd_rms >= 3.0 * kf_rms, (kf_rms, fd_rms)
+    q = EncoderParams().resolution_rad
+    counts = res.sensor_angle / q
+    assert_allclose(counts, np.round(counts), atol=1e-9)  # the loop really saw encoder counts

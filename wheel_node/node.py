@@ -1,0 +1,104 @@
+"""Wheel node adapter: runs ``WheelCore`` in real time over Zenoh.
+
+Every period (1 kHz by default, absolute deadlines) it publishes a wheel-state
+sample; between samples it sleeps on the torque input and applies a command
+the moment one arrives. Status at 10 Hz: rate, lateness, deadline misses,
+loop delay percentiles, watchdog state, counters.
+"""
+
+from __future__ import annotations
+
+import argparse
+import threading
+import time
+
+from sbw.keys import Keys
+from sbw.messages import TorqueCommand
+from sbw.node import node_io
+from sbw.runtime import Cadence, RateKeeper, RollingStats, request_realtime
+from sbw.zenoh_io import ZenohSettings, control_publisher, subscribe_latest
+from wheel_node.actuator import Actuator, ActuatorLimits
+from wheel_node.plant import PlantParams, PlantState, SbwPlant
+from wheel_node.sensor import Encoder, EncoderParams
+from wheel_node.wheel import WheelCore, WheelParams
+
+
+def build_core(args: argparse.Namespace) -> WheelCore:
+    limits = ActuatorLimits.realistic() if args.torque_limit is None else ActuatorLimits(args.torque_limit, None)
+    if args.no_actuator_limits:
+        limits = ActuatorLimits()
+    return WheelCore(
+        SbwPlant(PlantParams(stribeck=args.stribeck), PlantState(args.initial_angle, 0.0)),
+        Actuator(limits),
+        Encoder(EncoderParams(seed=args.seed)),
+        WheelParams(watchdog_timeout_s=args.watchdog_timeout),
+    )
+
+
+def run(args: argparse.Namespace, stop: threading.Event) -> int:
+    request_realtime("wheel", args.rt_priority)
+    core = build_core(args)
+    keys = Keys(args.vehicle)
+    with node_io("wheel", ZenohSettings.from_args(args), keys) as io:
+        state_pub = control_publisher(io.session, keys.wheel_state)
+        _sub, torque_in = subscribe_latest(io.session, keys.torque_command)
+        rate = RateKeeper(1.0 / args.rate, spin_s=args.spin)
+        delays = RollingStats()
+        status = Cadence(0.1)
+        t_rate, ticks_at = time.monotonic(), 0
+        measured_rate = 0.0
+        while not stop.is_set():
+            lateness = rate.wait(wake=torque_in.event)
+            now = time.monotonic_ns()
+            command = io.decode(TorqueCommand, torque_in.take())
+            if command is not None:
+                core.on_command(command, now)
+            if lateness is None:
+                continue  # woken by a command; the tick's deadline is still ahead
+            state_pub.put(core.sample(now).encode())
+            rate.done()
+            core.check_watchdog(now)
+            for _, delay in core.take_new_delays():
+                delays.add(delay)
+            if status.due():
+                elapsed = time.monotonic() - t_rate
+                measured_rate = (rate.ticks - ticks_at) / elapsed if elapsed > 0 else 0.0
+                t_rate, ticks_at = time.monotonic(), rate.ticks
+                p50, p99 = rate.lateness_ns.percentiles(50, 99)
+                d50, d99 = delays.percentiles(50, 99)
+                io.publish_status(
+                    core.state,
+                    {
+                        "rate_hz": measured_rate,
+                        "lateness_p50_us": p50 / 1e3,
+                        "lateness_p99_us": p99 / 1e3,
+                        "lateness_max_us": rate.lateness_ns.maximum() / 1e3,
+                        "deadline_miss_ratio": rate.miss_ratio,
+                        "loop_delay_p50_ms": d50 * 1e3,
+                        "loop_delay_p99_ms": d99 * 1e3,
+                        "loop_delay_max_ms": delays.maximum() * 1e3,
+                        "plant_time_s": core.plant_time_s,
+                        "angle_rad": core.plant.angle,
+                        "torque_nm": core.actuator.torque,
+                    },
+                    {
+                        **vars(core.counters),
+                        "ticks": rate.ticks,
+                        "deadline_misses": rate.misses,
+                        "skipped_deadlines": rate.skipped,
+                        "torque_overwritten": torque_in.overwritten,
+                    },
+                )
+    return 0
+
+
+def add_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--rt-priority", type=int, default=0, help="SCHED_FIFO priority 1-99 (default 0: normal)")
+    p.add_argument("--rate", type=float, default=1000.0, help="loop rate in Hz (default 1000)")
+    p.add_argument("--initial-angle", type=float, default=0.0, help="pinion angle at engagement, rad (default 0)")
+    p.add_argument("--stribeck", choices=("as_written", "signed"), default="as_written", help="friction form")
+    p.add_argument("--torque-limit", type=float, default=None, help="actuator torque limit, Nm (default 40)")
+    p.add_argument("--no-actuator-limits", action="store_true", help="no torque or rate limit (thesis conditions)")
+    p.add_argument("--watchdog-timeout", type=float, default=0.05, help="seconds without a command before fault")
+    p.add_argument("--seed", type=int, default=0, help="encoder noise seed")
+    p.add_argument("--spin", type=float, default=0.0, help="busy-wait this long (s) before each deadline (default 0)")

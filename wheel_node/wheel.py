@@ -1,0 +1,184 @@
+"""The wheel node's core: the plant in real time, its encoder and actuator, command checks, watchdog.
+
+No clock, no I/O: the adapter passes monotonic times in ns and gets messages back.
+
+Timeline. The plant is frozen ("waiting") until the first valid torque
+command arrives; plant time t = 0 is that moment (the vehicle is parked until
+the loop closes). Between samples the plant is integrated piecewise over the
+real elapsed time in RK4 sub-steps of at most ``max_substep_s``; a command is
+applied the moment it arrives, so the loop delay it records, now minus the
+stamp of the sample it answers, is the real sample-to-actuation time on this
+node's own clock.
+
+Evaluation. Each applied command's tracking error (the true angle of the
+sample it answers minus the reference it carries) goes out with the next
+samples, so an observer needs only the wheel-state stream.
+
+A command is applied only if it answers a sample this node published (its
+sample seq and stamp match), is newer than the command in force, and its
+sample is younger than ``max_command_age_s``. Anything else is counted and
+dropped: a rejected message never reaches the actuator.
+
+Watchdog. Engaged, if no command is applied for ``watchdog_timeout_s`` the
+wheel goes to "fault": the actuator's safe state, an active short circuit of
+the motor, i.e. a pure damping torque -c th' (no commanded torque). The next
+valid command re-engages the loop.
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from dataclasses import dataclass
+
+from sbw.messages import TorqueCommand, WatchdogState, WheelState
+from wheel_node.actuator import Actuator
+from wheel_node.plant import SbwPlant
+from wheel_node.sensor import Encoder
+
+NS = 1_000_000_000
+
+
+@dataclass(frozen=True, slots=True)
+class WheelParams:
+    max_substep_s: float = 2.5e-4
+    watchdog_timeout_s: float = 0.05
+    max_command_age_s: float = 0.2
+    safe_damping_nms: float = 5.0  # active short circuit: tau = -c th'
+    remembered_samples: int = 512  # samples a command may answer
+
+    def __post_init__(self) -> None:
+        for name in ("max_substep_s", "watchdog_timeout_s", "max_command_age_s", "safe_damping_nms"):
+            if getattr(self, name) <= 0.0:
+                raise ValueError(f"wheel: {name} must be positive")
+
+
+@dataclass
+class WheelCounters:
+    samples: int = 0
+    commands_applied: int = 0
+    rejected_unknown_sample: int = 0
+    rejected_out_of_order: int = 0
+    rejected_too_old: int = 0
+    watchdog_trips: int = 0
+
+    @property
+    def rejected(self) -> int:
+        return self.rejected_unknown_sample + self.rejected_out_of_order + self.rejected_too_old
+
+
+@dataclass
+class AppliedCommand:
+    torque_nm: float = 0.0
+    sample_seq: int = 0
+    loop_delay_s: float = 0.0
+    applied_ns: int = 0
+    reference_angle_rad: float = 0.0
+    tracking_error_rad: float = 0.0  # true angle of the answered sample minus the command's reference
+
+
+class WheelCore:
+    def __init__(
+        self,
+        plant: SbwPlant | None = None,
+        actuator: Actuator | None = None,
+        encoder: Encoder | None = None,
+        params: WheelParams | None = None,
+    ) -> None:
+        self.plant = plant or SbwPlant()
+        self.actuator = actuator or Actuator()
+        self.encoder = encoder or Encoder()
+        self.params = params or WheelParams()
+        self.counters = WheelCounters()
+        self.state: WatchdogState = "waiting"
+        self.command = AppliedCommand()
+        self.plant_time_s = 0.0
+        self._seq = 0
+        self._samples: OrderedDict[int, tuple[int, float]] = OrderedDict()  # seq -> (stamp ns, true angle)
+        self._last_ns: int | None = None  # time up to which the plant has been integrated
+        self.new_delays: list[tuple[int, float]] = []
+
+    # -- inputs ----------------------------------------------------------------------------------------------
+
+    def on_command(self, command: TorqueCommand, now_ns: int) -> str | None:
+        """Apply a decoded torque command now; returns None if applied, else the rejection reason."""
+        stamp, true_angle = self._samples.get(command.sample_seq, (None, 0.0))
+        if stamp is None or stamp != command.sample_stamp_ns:
+            self.counters.rejected_unknown_sample += 1
+            return "unknown_sample"
+        if command.sample_seq <= self.command.sample_seq:
+            self.counters.rejected_out_of_order += 1
+            return "out_of_order"
+        age_s = (now_ns - stamp) / NS
+        if age_s > self.params.max_command_age_s:
+            self.counters.rejected_too_old += 1
+            return "too_old"
+        self.advance(now_ns)
+        self.state = "engaged"
+        self.command = AppliedCommand(
+            command.torque_nm,
+            command.sample_seq,
+            age_s,
+            now_ns,
+            command.reference_angle_rad,
+            true_angle - command.reference_angle_rad,
+        )
+        self.counters.commands_applied += 1
+        self.new_delays.append((command.sample_seq, age_s))
+        return None
+
+    def check_watchdog(self, now_ns: int) -> None:
+        if self.state == "engaged" and (now_ns - self.command.applied_ns) / NS > self.params.watchdog_timeout_s:
+            self.advance(now_ns)
+            self.state = "fault"
+            self.counters.watchdog_trips += 1
+
+    # -- outputs ---------------------------------------------------------------------------------------------
+
+    def sample(self, now_ns: int) -> WheelState:
+        """Integrate up to now, read the encoder, and stamp a new wheel-state sample."""
+        self.advance(now_ns)
+        self._seq += 1
+        self._samples[self._seq] = (now_ns, self.plant.angle)
+        if len(self._samples) > self.params.remembered_samples:
+            self._samples.popitem(last=False)
+        self.counters.samples += 1
+        return WheelState(
+            seq=self._seq,
+            stamp_ns=now_ns,
+            plant_time_s=self.plant_time_s,
+            measured_angle_rad=self.encoder.read(self.plant.angle),
+            true_angle_rad=self.plant.angle,
+            true_velocity_rad_s=self.plant.velocity,
+            applied_torque_nm=self.actuator.torque,
+            applied_sample_seq=self.command.sample_seq,
+            loop_delay_s=self.command.loop_delay_s,
+            reference_angle_rad=self.command.reference_angle_rad,
+            tracking_error_rad=self.command.tracking_error_rad,
+            watchdog=self.state,
+        )
+
+    # -- the plant in real time ------------------------------------------------------------------------------
+
+    def advance(self, now_ns: int) -> None:
+        """Integrate the plant over the real time since the last call (frozen while waiting)."""
+        last = self._last_ns
+        self._last_ns = now_ns
+        if last is None or self.state == "waiting" or now_ns <= last:
+            return
+        remaining = (now_ns - last) / NS
+        max_step = self.params.max_substep_s
+        while remaining > 1e-12:
+            h = min(max_step, remaining)
+            if self.state == "fault":
+                command = -self.params.safe_damping_nms * self.plant.velocity
+            else:
+                command = self.command.torque_nm
+            torque = self.actuator.apply(command, h)
+            self.plant.step(self.plant_time_s, torque, h)
+            self.plant_time_s += h
+            remaining -= h
+
+    def take_new_delays(self) -> list[tuple[int, float]]:
+        """(sample seq, loop delay s) of the commands applied since the last call."""
+        delays, self.new_delays = self.new_delays, []
+        return delays
