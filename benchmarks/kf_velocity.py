@@ -89,7 +89,7 @@ def row(
     return {
         "model": label,
         "default": default,
-        "process_noise_psd": params.process_noise_psd,
+        "process_noise_psd": params.q,
         "kf_rms_rad_s": kf_rms,
         "fd_rms_rad_s": fd_rms,
         "fd_over_kf": fd_rms / kf_rms if kf_rms > 0.0 else float("inf"),
@@ -148,7 +148,7 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
         },
         "default_estimator": {
             "model": model_label(default),
-            "process_noise_psd": default.process_noise_psd,
+            "process_noise_psd": default.q,
             "measurement_variance": default.measurement_variance,
         },
         "in_loop": in_loop,

@@ -10,7 +10,8 @@ driven by the commanded torque as a known input u = tau.
 Default "cv" with q = 30 (rad/s^2)^2/Hz, chosen in the 1 kHz loop over all
 laws (in-loop FD/KF velocity error ratio about 5x for adaptive, pid and artdc;
 "ca" needs q ~ 1e6 to keep the lambda = 100 law stable and is noisier). The
-torque-input model is worse here: the commanded torque mostly cancels the
+torque-input model (whose Q is that of the undamped double integrator, an
+approximation) is worse here: the commanded torque mostly cancels the
 unknown rack force and tire torque, so tau/J predicts accelerations (tens of
 rad/s^2) that do not happen. Measured in benchmarks/kf_velocity.py.
 
@@ -29,13 +30,14 @@ import numpy as np
 from filterpy.kalman import KalmanFilter
 
 EstimatorModel = Literal["cv", "ca"]
+DEFAULT_PSD = {"cv": 30.0, "ca": 1.0e6}  # tuned in the 1 kHz loop, see the module docstring
 
 
 @dataclass(frozen=True, slots=True)
 class EstimatorParams:
     model: EstimatorModel = "cv"
     torque_input: bool = False
-    process_noise_psd: float = 30.0  # q: (rad/s^2)^2/Hz for cv, (rad/s^3)^2/Hz for ca
+    process_noise_psd: float | None = None  # q: (rad/s^2)^2/Hz for cv, (rad/s^3)^2/Hz for ca; None: per model
     measurement_std_rad: float = 2e-4  # sigma_n of the encoder
     resolution_rad: float = 2.0 * math.pi / 4096  # encoder LSB
     inertia_nominal_kgm2: float = 0.14  # J_hat
@@ -46,8 +48,17 @@ class EstimatorParams:
             raise ValueError(f"estimator model must be 'cv' or 'ca', got {self.model!r}")
         if self.model == "ca" and self.torque_input:
             raise ValueError("torque_input applies to the 'cv' model only")
-        if self.process_noise_psd <= 0.0 or self.measurement_std_rad < 0.0 or self.resolution_rad <= 0.0:
-            raise ValueError("estimator noise parameters must be positive")
+        if self.process_noise_psd is not None and self.process_noise_psd <= 0.0:
+            raise ValueError("estimator process noise must be positive")
+        if self.measurement_std_rad < 0.0 or self.resolution_rad <= 0.0:
+            raise ValueError("estimator measurement noise and resolution must be positive")
+
+    @property
+    def q(self) -> float:
+        """The process-noise PSD in use: the given one, or the model's tuned default."""
+        if self.process_noise_psd is not None:
+            return self.process_noise_psd
+        return DEFAULT_PSD[self.model]
 
     @property
     def measurement_variance(self) -> float:
@@ -96,7 +107,7 @@ class VelocityEstimator:
 
     def _discretise(self, dt: float) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
         p = self.params
-        q = p.process_noise_psd
+        q = p.q
         if p.model == "ca":
             f = np.array([[1.0, dt, 0.5 * dt * dt], [0.0, 1.0, dt], [0.0, 0.0, 1.0]])
             qm = q * np.array(

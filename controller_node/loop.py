@@ -10,6 +10,14 @@ than ``reference_timeout_s`` the law holds its last angle with zero
 derivatives (counted as ``stale_reference``). A wheel that restarted (its
 sequence counter went back) resets the estimator and the law.
 
+Bumpless engagement. While the wheel is not engaged (waiting, or in its
+watchdog fault), the reference the law sees is offset to start at the
+measured angle; once engaged the offset, in angle, velocity and acceleration,
+decays to zero through the pre-filter's critically damped third-order
+dynamics (about 1 s), so the wheel joins the driver's command smoothly
+instead of taking a step. The reference sent with each command (and used for
+the tracking error) is this aligned one.
+
 ``select()`` switches the law at runtime (a fresh instance with the given
 gains); invalid selections raise ValueError and leave the running law alone.
 A law whose output is not finite is reset and its output is not sent.
@@ -19,11 +27,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from controller_node.base import ControlLaw
 from controller_node.estimator import EstimatorParams, VelocityEstimator
 from controller_node.registry import make_controller
+from handwheel_node.prefilter import PrefilterParams, ReferencePrefilter
 from sbw.messages import HandwheelCommand, TorqueCommand, WheelState
 from sbw.signals import Measurement, Reference
 
@@ -35,6 +44,7 @@ class ControllerLoopParams:
     reference_timeout_s: float = 0.25
     max_dt_s: float = 0.05
     torque_limit_nm: float | None = None
+    alignment: PrefilterParams = field(default_factory=PrefilterParams)
 
 
 @dataclass
@@ -66,6 +76,7 @@ class ControllerCore:
         self._reference_ns = 0
         self._last_sample: WheelState | None = None
         self._seq = 0
+        self._offset = ReferencePrefilter(self.params.alignment)  # aligned reference - driver's reference
 
     @property
     def controller_name(self) -> str:
@@ -100,6 +111,7 @@ class ControllerCore:
         if reference is None:
             self.counters.no_reference += 1
             return None
+        reference = self._aligned(reference, Measurement(angle, velocity), state.watchdog == "engaged", dt)
         out = self.law.step(Measurement(angle, velocity), reference, dt)
         if not all(math.isfinite(v) for v in (out.torque, out.diagnostics.surface, *out.diagnostics.gains.values())):
             self.counters.non_finite_outputs += 1  # a law that blew up: restart it, send nothing
@@ -121,6 +133,20 @@ class ControllerCore:
             surface=out.diagnostics.surface,
             saturated=out.diagnostics.saturated,
             gains=out.diagnostics.gains,
+        )
+
+    def _aligned(self, reference: Reference, measured: Measurement, engaged: bool, dt: float) -> Reference:
+        offset = self._offset
+        if engaged:
+            offset.update(0.0, dt)
+        else:  # start from where the wheel is and how it moves
+            offset.angle = measured.angle - reference.angle
+            offset.velocity = measured.velocity - reference.velocity
+            offset.acceleration = -reference.acceleration
+        return Reference(
+            reference.angle + offset.angle,
+            reference.velocity + offset.velocity,
+            reference.acceleration + offset.acceleration,
         )
 
     def _fresh_reference(self, now_ns: int) -> Reference | None:

@@ -13,26 +13,13 @@ import threading
 import time
 
 from controller_node.loop import ControllerCore, ControllerLoopParams
-from controller_node.registry import controller_names
-from sbw.cli import UsageError
+from sbw.commands_sim import parse_gains
 from sbw.keys import Keys
 from sbw.messages import ControllerSelection, HandwheelCommand, WheelState
 from sbw.node import node_io
 from sbw.runtime import Cadence, RollingStats, request_realtime
-from sbw.zenoh_io import ZenohSettings, control_publisher, subscribe_latest
-
-
-def parse_gains(items: list[str]) -> dict[str, float]:
-    gains: dict[str, float] = {}
-    for item in items:
-        name, sep, value = item.partition("=")
-        try:
-            gains[name.strip()] = float(value)
-        except ValueError:
-            sep = ""
-        if not sep or not name.strip():
-            raise UsageError(f"--gain takes NAME=NUMBER, got {item!r}")
-    return gains
+from sbw.zenoh_io import control_publisher, subscribe_latest
+from sbw.zenoh_settings import ZenohSettings
 
 
 def run(args: argparse.Namespace, stop: threading.Event) -> int:
@@ -80,11 +67,3 @@ def run(args: argparse.Namespace, stop: threading.Event) -> int:
                     detail=selection_error,
                 )
     return 0
-
-
-def add_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--rt-priority", type=int, default=0, help="SCHED_FIFO priority 1-99 (default 0: normal)")
-    p.add_argument(
-        "--controller", choices=controller_names(), default="adaptive", help="control law (default adaptive)"
-    )
-    p.add_argument("--gain", action="append", default=[], metavar="NAME=VALUE", help="override a gain of the law")

@@ -54,8 +54,10 @@ def make_params(controller: str, overrides: Mapping[str, Override] | None = None
     return params_type(**{name: _coerce(name, fields[name], value) for name, value in overrides.items()})
 
 
-def _coerce(name: str, annotation: object, value: Override) -> Override:
-    kind = str(annotation)
+def _coerce(name: str, annotation: object, value: Override | None) -> Override | None:
+    kind = str(annotation).replace(" ", "")
+    if kind in ("float|None", "None|float"):
+        return None if value is None or str(value).lower() == "none" else _coerce(name, "float", value)
     if kind in ("float", str(float)):
         if isinstance(value, bool):
             raise ValueError(f"{name} takes a number, got {value!r}")

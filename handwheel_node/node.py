@@ -16,7 +16,8 @@ from sbw.keys import Keys
 from sbw.messages import HandwheelCommand, HandwheelSetting
 from sbw.node import node_io
 from sbw.runtime import Cadence, RateKeeper
-from sbw.zenoh_io import ZenohSettings, control_publisher, subscribe_latest
+from sbw.zenoh_io import control_publisher, subscribe_latest
+from sbw.zenoh_settings import ZenohSettings
 
 
 def run(args: argparse.Namespace, stop: threading.Event) -> int:
@@ -66,13 +67,3 @@ def run(args: argparse.Namespace, stop: threading.Event) -> int:
                     detail=setting_error,
                 )
     return 0
-
-
-def add_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument(
-        "--profile",
-        default="sine",
-        help="sine[:A[:W]], step[:A[:P]], chirp[:A[:F0[:F1[:T]]]], hold[:A], "
-        "manual[:A], trace:FILE (default sine = sin(t))",
-    )
-    p.add_argument("--rate", type=float, default=1000.0, help="publish rate in Hz (default 1000)")

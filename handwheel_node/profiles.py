@@ -59,7 +59,12 @@ class Hold:
 
 @dataclass(frozen=True, slots=True)
 class Chirp:
-    """th^d = A sin(phi(t)), phi = 2 pi (f0 t + (f1 - f0) t^2 / (2 T)): a linear sweep f0 -> f1 over T, then repeats."""
+    """th^d = A sin(phi(t)): a sweep f0 -> f1 over T and back over the next T, repeating.
+
+    The frequency follows f(t) = f0 + (f1 - f0)(1 - cos(pi t / T)) / 2, so
+    phi = 2 pi [fm t - (df/2)(T/pi) sin(pi t / T)], fm = (f0 + f1)/2, df = f1 - f0:
+    the phase and all its derivatives are continuous, with no wrap-around jump.
+    """
 
     amplitude: float = 0.5
     f0_hz: float = 0.1
@@ -67,11 +72,11 @@ class Chirp:
     period_s: float = 20.0
 
     def sample(self, t: float) -> Reference:
-        a, f0, k = self.amplitude, self.f0_hz, (self.f1_hz - self.f0_hz) / self.period_s
-        tau = math.fmod(t, self.period_s)
-        phase = 2.0 * math.pi * (f0 * tau + 0.5 * k * tau * tau)
-        rate = 2.0 * math.pi * (f0 + k * tau)  # phi'
-        rate_dot = 2.0 * math.pi * k  # phi''
+        a, half, fm = self.amplitude, 0.5 * (self.f1_hz - self.f0_hz), 0.5 * (self.f0_hz + self.f1_hz)
+        w = math.pi / self.period_s
+        phase = 2.0 * math.pi * (fm * t - half / w * math.sin(w * t))
+        rate = 2.0 * math.pi * (fm - half * math.cos(w * t))  # phi' = 2 pi f(t)
+        rate_dot = 2.0 * math.pi * half * w * math.sin(w * t)  # phi''
         s, c = math.sin(phase), math.cos(phase)
         return Reference(a * s, a * rate * c, a * (rate_dot * c - rate * rate * s))
 

@@ -3,7 +3,7 @@
 Profile specs (``parse_profile``), angles in rad, times in s:
   sine[:A[:W]]            A sin(W t)                   (default A=1, W=1: the thesis's sin(t))
   step[:A[:P]]            square wave +/-A, period P, pre-filtered (default 0.5, 4)
-  chirp[:A[:F0[:F1[:T]]]] linear sweep F0 -> F1 Hz over T (default 0.5, 0.1, 2, 20)
+  chirp[:A[:F0[:F1[:T]]]] smooth sweep F0 -> F1 Hz over T and back (default 0.5, 0.1, 2, 20)
   hold[:A]                constant A (default 0)
   manual[:A]              a live target (the console's slider), pre-filtered, starting at A
   trace:FILE              recorded (t, angle) CSV, pre-filtered

@@ -15,19 +15,16 @@ import time
 from typing import Any
 
 from sbw.cli import UsageError, emit
+from sbw.commands_nodes import CONTROLLERS, PROFILE_HELP, add_gain_arg, add_rt_priority_arg
 
 ENGAGE_TIMEOUT_S = 30.0
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from controller_node.registry import controller_names
-
     p = sub.add_parser("demo", help="run the three nodes over Zenoh on this machine (the main job)")
-    p.add_argument(
-        "--controller", choices=controller_names(), default="adaptive", help="control law (default adaptive)"
-    )
-    p.add_argument("--gain", action="append", default=[], metavar="NAME=VALUE", help="override a gain of the law")
-    p.add_argument("--profile", default="sine", help="hand-wheel profile (see `sbw handwheel --help`), default sine")
+    p.add_argument("--controller", choices=CONTROLLERS, default="adaptive", help="control law (default adaptive)")
+    add_gain_arg(p)
+    p.add_argument("--profile", default="sine", help=PROFILE_HELP)
     p.add_argument("--topology", choices=("p2p", "routed"), default="p2p", help="peer-to-peer mesh or via a router")
     p.add_argument("--duration", type=float, default=None, help="measure S seconds of closed loop, then stop")
     p.add_argument("--rate", type=float, default=1000.0, help="wheel loop rate in Hz (default 1000)")
@@ -35,9 +32,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--port-base", type=int, default=7451, help="first of the nodes' loopback ports (default 7451)")
     p.add_argument("--router-port", type=int, default=7447, help="router port for --topology routed (default 7447)")
     p.add_argument("--vehicle", default="demo", help="vehicle name (keys under sbw/<vehicle>/)")
-    p.add_argument(
-        "--rt-priority", type=int, default=50, help="SCHED_FIFO priority of wheel and controller (0: off; default 50)"
-    )
+    add_rt_priority_arg(p, default=50)
     p.add_argument("--json", action="store_true", help="print one JSON object (with --duration)")
     p.set_defaults(handler=run_demo)
 

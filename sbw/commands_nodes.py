@@ -1,46 +1,90 @@
-"""``sbw wheel|controller|handwheel|router``: run one node (or a Zenoh router) in this process."""
+"""``sbw wheel|controller|handwheel|router``: run one node (or a Zenoh router) in this process.
+
+The flags live here and the node adapters are imported only when a node
+runs, so ``sbw sim`` and ``sbw --help`` never load Zenoh.
+"""
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
-import threading
 from collections.abc import Callable
 
-from sbw.runtime import stop_on_signals
-from sbw.zenoh_io import LOOPBACK, ROUTER_PORT, ZenohSettings, add_zenoh_args, open_session
+from sbw.zenoh_settings import LOOPBACK, ROUTER_PORT, ZenohSettings, add_zenoh_args
 
-NodeRun = Callable[[argparse.Namespace, threading.Event], int]
+CONTROLLERS = ("adaptive", "asmc", "artdc", "arolc", "pid")  # controller_node.registry.CONTROLLERS (tested)
+PROFILE_HELP = (
+    "sine[:A[:W]], step[:A[:P]], chirp[:A[:F0[:F1[:T]]]], hold[:A], manual[:A], trace:FILE (default sine = sin(t))"
+)
+
+
+def add_gain_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--gain", action="append", default=[], metavar="NAME=VALUE", help="override a gain of the law")
+
+
+def add_rt_priority_arg(p: argparse.ArgumentParser, default: int = 0) -> None:
+    p.add_argument(
+        "--rt-priority", type=int, default=default, help=f"SCHED_FIFO priority 1-99 (0: normal; default {default})"
+    )
+
+
+def wheel_args(p: argparse.ArgumentParser) -> None:
+    add_rt_priority_arg(p)
+    p.add_argument("--rate", type=float, default=1000.0, help="loop rate in Hz (default 1000)")
+    p.add_argument("--initial-angle", type=float, default=0.0, help="pinion angle at engagement, rad (default 0)")
+    p.add_argument("--stribeck", choices=("as_written", "signed"), default="as_written", help="friction form")
+    p.add_argument("--torque-limit", type=float, default=None, help="actuator torque limit, Nm (default 40)")
+    p.add_argument("--no-actuator-limits", action="store_true", help="no torque or rate limit (thesis conditions)")
+    p.add_argument("--watchdog-timeout", type=float, default=0.05, help="seconds without a command before fault")
+    p.add_argument("--seed", type=int, default=0, help="encoder noise seed")
+    p.add_argument("--spin", type=float, default=0.0, help="busy-wait this long (s) before each deadline (default 0)")
+
+
+def controller_args(p: argparse.ArgumentParser) -> None:
+    add_rt_priority_arg(p)
+    p.add_argument("--controller", choices=CONTROLLERS, default="adaptive", help="control law (default adaptive)")
+    add_gain_arg(p)
+
+
+def handwheel_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--profile", default="sine", help=PROFILE_HELP)
+    p.add_argument("--rate", type=float, default=1000.0, help="publish rate in Hz (default 1000)")
+
+
+NODES: dict[str, tuple[str, Callable[[argparse.ArgumentParser], None], str]] = {
+    "wheel": ("wheel_node.node", wheel_args, "the wheel node: SBW plant in real time, encoder, actuator, watchdog"),
+    "controller": ("controller_node.node", controller_args, "the controller node: Kalman filter + law per sample"),
+    "handwheel": ("handwheel_node.node", handwheel_args, "the hand-wheel node: the driver's reference"),
+}
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from controller_node import node as controller
-    from handwheel_node import node as handwheel
-    from wheel_node import node as wheel
-
-    for name, module, helptext in (
-        ("wheel", wheel, "the wheel node: SBW plant in real time, encoder, actuator, watchdog"),
-        ("controller", controller, "the controller node: Kalman filter + control law per wheel sample"),
-        ("handwheel", handwheel, "the hand-wheel node: the driver's reference at the loop rate"),
-    ):
+    for name, (module, add_args, helptext) in NODES.items():
         p = sub.add_parser(name, help=helptext)
-        module.add_args(p)
+        add_args(p)
         add_zenoh_args(p)
-        p.set_defaults(handler=_node_handler(module.run))
+        p.set_defaults(handler=_node_handler(module))
     p = sub.add_parser("router", help="a Zenoh router (a Python session in router mode) for multi-machine use")
     add_zenoh_args(p)
     p.set_defaults(handler=run_router)
 
 
-def _node_handler(run: NodeRun) -> Callable[[argparse.Namespace], int]:
+def _node_handler(module: str) -> Callable[[argparse.Namespace], int]:
     def handler(args: argparse.Namespace) -> int:
+        from sbw.runtime import stop_on_signals
+
+        run = importlib.import_module(module).run
         with stop_on_signals() as stop:
-            return run(args, stop)
+            return int(run(args, stop))
 
     return handler
 
 
 def run_router(args: argparse.Namespace) -> int:
+    from sbw.runtime import stop_on_signals
+    from sbw.zenoh_io import open_session
+
     settings = ZenohSettings.from_args(args)
     listen = settings.listen or (() if settings.config_file else (f"tcp/{LOOPBACK}:{ROUTER_PORT}",))
     settings = ZenohSettings(
@@ -54,11 +98,8 @@ def run_router(args: argparse.Namespace) -> int:
     with stop_on_signals() as stop:
         session = open_session(settings, "router")
         try:
-            print(
-                f"[router] zenoh id {session.zid()} listening on {', '.join(listen) or 'config'}",
-                file=sys.stderr,
-                flush=True,
-            )
+            where = ", ".join(listen) or "the config file's endpoints"
+            print(f"[router] zenoh id {session.zid()} listening on {where}", file=sys.stderr, flush=True)
             stop.wait()
         finally:
             session.close()

@@ -13,13 +13,11 @@ from sbw.progress import ProgressBar
 
 CH2_NOTES = {
     "trajectory": "th^d = sin(t) rad: chapter 2 says only 'sinusoidal steering'; chapter 3 states sin(t)",
-    "duration": "20 s: not stated in the thesis",
     "step": "controller ZOH at 1 ms, plant RK4 in 4 sub-steps; the thesis does not state its solver",
     "asmc_mu_branch": "plestan_law as written: K' = mu while K < mu (so K(0)=0.001 grows slowly for ~1 s)",
 }
 CH3_NOTES = {
     "trajectory": "th^d = sin(t) rad (thesis)",
-    "duration": "20 s: not stated in the thesis",
     "delay_model": "h(t) = 0.02|sin(0.01 t)| on the command path (thesis), per-packet transport delay",
     "g_hat": "g_hat^-1 = (1 + g_bar) J = 0.21 from g_bar = 0.5",
     "f_hat": "-g_hat B_hat th', B_hat = 0.8",
@@ -143,7 +141,7 @@ def run_single(args: argparse.Namespace) -> int:
     from wheel_node.sensor import Encoder, EncoderParams
 
     config = SimConfig(args.duration, args.dt, args.substeps)
-    controller = make_controller(args.controller, parse_gains(args.gain))
+    controller = make_controller(args.controller, parse_gains(args.gain), torque_limit_nm=args.torque_limit)
     encoder = Encoder(EncoderParams(seed=args.seed)) if args.sensor == "encoder" else None
     loop = ClosedLoop(
         plant=SbwPlant(PlantParams(stribeck=args.stribeck)),

@@ -79,6 +79,9 @@ class ReplayInputs:
     acceleration_rad_s2: np.ndarray
     delay_time_s: np.ndarray
     delay_s: np.ndarray
+    start_time_s: float  # plant time and true state of the first recorded sample: the replay starts there
+    start_angle_rad: float
+    start_velocity_rad_s: float
 
 
 def replay_inputs(states: Sequence[WheelState], commands: Iterable[TorqueCommand]) -> ReplayInputs:
@@ -87,6 +90,9 @@ def replay_inputs(states: Sequence[WheelState], commands: Iterable[TorqueCommand
         {c.sample_seq: c for c in commands if c.sample_seq in plant_time}.items()
     )  # one command per answered sample
     run = live_run(states)
+    if not states:
+        raise ValueError("no engaged wheel states to replay")
+    first = states[0]
     return ReplayInputs(
         time_s=np.array([plant_time[q] for q, _ in refs]),
         angle_rad=np.array([c.reference_angle_rad for _, c in refs]),
@@ -94,4 +100,7 @@ def replay_inputs(states: Sequence[WheelState], commands: Iterable[TorqueCommand
         acceleration_rad_s2=np.array([c.reference_acceleration_rad_s2 for _, c in refs]),
         delay_time_s=run.sample_time_s,
         delay_s=run.loop_delay_s,
+        start_time_s=first.plant_time_s,
+        start_angle_rad=first.true_angle_rad,
+        start_velocity_rad_s=first.true_velocity_rad_s,
     )

@@ -18,7 +18,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Literal
 
-from sbw.zenoh_io import LOOPBACK, ZenohSettings, loopback_mesh
+from sbw.zenoh_settings import LOOPBACK, ZenohSettings, loopback_mesh
 
 Topology = Literal["p2p", "routed"]
 NODES = ("wheel", "controller", "handwheel", "console")

@@ -13,7 +13,8 @@ import zenoh
 
 from sbw.keys import Keys
 from sbw.messages import Message, MessageError, NodeStatus
-from sbw.zenoh_io import ZenohSettings, open_session, status_publisher
+from sbw.zenoh_io import open_session, status_publisher
+from sbw.zenoh_settings import ZenohSettings
 
 M = TypeVar("M", bound=Message)
 

@@ -1,11 +1,4 @@
-"""Zenoh session and config helpers: the shared flags, loopback defaults, QoS, latest-value inputs.
-
-Flags follow zenoh-python's examples (``-m/--mode -e/--connect -l/--listen
--c/--config --cfg KEY:VALUE --no-multicast-scouting``). With none of
-``-e/-l/-c`` given, a node uses the loopback default: peer mode, listening on
-its own port of 127.0.0.1 and connecting to the other nodes' ports, multicast
-scouting off; so three nodes started by hand on one machine find each other
-with nothing to configure.
+"""Zenoh session and config helpers: config from settings, QoS of control traffic, latest-value inputs.
 
 Control traffic is latest-value-wins: publishers use CongestionControl.DROP,
 Priority.REAL_TIME and express; subscribers hand the newest payload to the
@@ -14,7 +7,6 @@ loop through ``Latest`` (a callback that only stores bytes and sets an event).
 
 from __future__ import annotations
 
-import argparse
 import json
 import threading
 import time
@@ -22,69 +14,7 @@ from dataclasses import dataclass, field
 
 import zenoh
 
-DEFAULT_PORTS = {"wheel": 7451, "controller": 7452, "handwheel": 7453, "console": 7454}
-ROUTER_PORT = 7447
-LOOPBACK = "127.0.0.1"
-
-
-def add_zenoh_args(parser: argparse.ArgumentParser) -> None:
-    g = parser.add_argument_group("zenoh")
-    g.add_argument("--vehicle", default="demo", help="vehicle name: keys live under sbw/<vehicle>/ (default demo)")
-    g.add_argument("-m", "--mode", choices=("peer", "client", "router"), default=None, help="zenoh session mode")
-    g.add_argument("-e", "--connect", action="append", default=[], metavar="ENDPOINT", help="endpoint to connect to")
-    g.add_argument("-l", "--listen", action="append", default=[], metavar="ENDPOINT", help="endpoint to listen on")
-    g.add_argument("-c", "--config", default=None, metavar="FILE", help="zenoh JSON5 configuration file")
-    g.add_argument("--cfg", action="append", default=[], metavar="KEY:VALUE", help="set a config key (JSON5 value)")
-    g.add_argument("--no-multicast-scouting", action="store_true", help="disable multicast scouting")
-
-
-@dataclass(frozen=True, slots=True)
-class ZenohSettings:
-    """The zenoh part of a node's command line, independent of argparse."""
-
-    mode: str | None = None
-    connect: tuple[str, ...] = ()
-    listen: tuple[str, ...] = ()
-    config_file: str | None = None
-    cfg: tuple[str, ...] = ()
-    no_multicast_scouting: bool = False
-
-    @classmethod
-    def from_args(cls, args: argparse.Namespace) -> ZenohSettings:
-        return cls(
-            mode=args.mode,
-            connect=tuple(args.connect),
-            listen=tuple(args.listen),
-            config_file=args.config,
-            cfg=tuple(args.cfg),
-            no_multicast_scouting=args.no_multicast_scouting,
-        )
-
-    def as_flags(self) -> list[str]:
-        """The same settings as command-line flags (for the launcher)."""
-        flags: list[str] = []
-        if self.mode:
-            flags += ["-m", self.mode]
-        for endpoint in self.connect:
-            flags += ["-e", endpoint]
-        for endpoint in self.listen:
-            flags += ["-l", endpoint]
-        if self.config_file:
-            flags += ["-c", self.config_file]
-        for item in self.cfg:
-            flags += ["--cfg", item]
-        if self.no_multicast_scouting:
-            flags.append("--no-multicast-scouting")
-        return flags
-
-
-def loopback_mesh(node: str, ports: dict[str, int] | None = None) -> ZenohSettings:
-    """Peer on 127.0.0.1: listen on the node's port, connect to every other node's port."""
-    ports = ports or DEFAULT_PORTS
-    own = ports.get(node)
-    listen = (f"tcp/{LOOPBACK}:{own}",) if own is not None else ()
-    others = tuple(f"tcp/{LOOPBACK}:{port}" for name, port in ports.items() if name != node)
-    return ZenohSettings(mode="peer", connect=others, listen=listen, no_multicast_scouting=True)
+from sbw.zenoh_settings import LOOPBACK, ROUTER_PORT, ZenohSettings, loopback_mesh
 
 
 def build_config(settings: ZenohSettings, node: str) -> zenoh.Config:

@@ -10,8 +10,9 @@ Fixed step and deterministic. Each controller period Ts (zero-order hold):
                sample it answers; the plant advances Ts in ``plant_substeps``
                RK4 sub-steps, each applying the newest delivered command
                through the actuator limits.
-The recorded loop delay of a tick is (t - time of the sample the applied
-command was computed from), the quantity the wheel node measures live.
+The recorded loop delay of a tick is that of the command delivered during it
+(arrival time minus the time of the sample it was computed from), the quantity
+the wheel node measures live for each command it applies.
 No clock, no I/O: progress is reported through an optional callback.
 """
 
@@ -42,6 +43,7 @@ class SimConfig:
     controller_period_s: float = 1e-3
     plant_substeps: int = 4
     divergence_velocity_rad_s: float = 1e4  # stop the run once |th'| exceeds this
+    start_time_s: float = 0.0  # time of the first tick (the plant's disturbances and the reference use it)
 
     def __post_init__(self) -> None:
         if self.duration_s <= 0.0 or self.controller_period_s <= 0.0:
@@ -90,7 +92,7 @@ class SimResult:
     torque_applied: np.ndarray
     surface: np.ndarray
     saturated: np.ndarray
-    loop_delay_s: np.ndarray  # NaN before the first command arrives
+    loop_delay_s: np.ndarray  # of the command delivered during the tick (NaN if none): arrival - its sample
     gains: dict[str, np.ndarray]
     diverged_at_s: float | None = None  # arrays end there when the loop blew up
 
@@ -117,12 +119,14 @@ def simulate(loop: ClosedLoop, config: SimConfig | None = None, progress: Progre
     gains: dict[str, np.ndarray] = {}
     report_every = max(1, n // 100)
     last_sample_seq = 0
+    applied_seq = 0
     last_command = 0.0
     limit = config.divergence_velocity_rad_s
     diverged_at: float | None = None
 
+    t0 = config.start_time_s
     for k in range(n):
-        t = k * ts
+        t = t0 + k * ts
         # 1. sense
         if loop.sensor is None:
             sensor_line.send(t, (plant.angle, plant.velocity))
@@ -163,6 +167,7 @@ def simulate(loop: ClosedLoop, config: SimConfig | None = None, progress: Progre
         rec["measured_velocity"][k] = np.nan if measurement is None else measurement.velocity
         rec["torque_command"][k] = last_command
         # 4. actuate
+        rec["loop_delay_s"][k] = np.nan
         for j in range(substeps):
             t_sub = t + j * h
             delivered = command_line.receive(t_sub)
@@ -170,7 +175,9 @@ def simulate(loop: ClosedLoop, config: SimConfig | None = None, progress: Progre
             torque = actuator.apply(command, h)
             if j == 0:
                 rec["torque_applied"][k] = torque
-                rec["loop_delay_s"][k] = np.nan if delivered is None else t - delivered.value[1]
+            if delivered is not None and delivered.sequence != applied_seq:
+                applied_seq = delivered.sequence
+                rec["loop_delay_s"][k] = t_sub - delivered.value[1]
             plant.step(t_sub, torque, h)
         if not abs(plant.velocity) < limit:  # also catches NaN
             diverged_at = t + ts

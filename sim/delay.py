@@ -45,8 +45,8 @@ class ConstantDelay:
     seconds: float
 
     def __post_init__(self) -> None:
-        if not self.seconds >= 0.0:
-            raise ValueError(f"constant delay must be >= 0 s, got {self.seconds}")
+        if not 0.0 <= self.seconds < math.inf:
+            raise ValueError(f"constant delay must be finite and >= 0 s, got {self.seconds}")
 
     def delay_at(self, t: float) -> float:
         return self.seconds
@@ -87,8 +87,8 @@ class JitterDelay:
     _rng: np.random.Generator = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        if not 0.0 <= self.low_s <= self.high_s:
-            raise ValueError(f"jitter needs 0 <= LO <= HI, got {self.low_s}:{self.high_s}")
+        if not 0.0 <= self.low_s <= self.high_s < math.inf:
+            raise ValueError(f"jitter needs finite 0 <= LO <= HI, got {self.low_s}:{self.high_s}")
         self.reset()
 
     def delay_at(self, t: float) -> float:
@@ -140,8 +140,10 @@ def parse_delay(spec: str, seed: int = 0) -> DelayModel:
         if kind == "const":
             return ConstantDelay(float(rest))
         if kind == "jitter":
-            low, high = rest.split(":")
-            return JitterDelay(float(low), float(high), seed)
+            bounds = rest.split(":")
+            if len(bounds) != 2:
+                raise ValueError("jitter takes two bounds, jitter:LO:HI")
+            return JitterDelay(float(bounds[0]), float(bounds[1]), seed)
         if kind == "trace" and rest:
             return TraceDelay.from_file(rest)
     except ValueError as exc:

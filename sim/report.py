@@ -77,4 +77,6 @@ def ch3_bounds(outcomes: Sequence[RunOutcome]) -> dict[str, dict[str, float]]:
 
 
 def assumptions(conditions: Conditions, notes: dict[str, str]) -> dict[str, Any]:
-    return {**conditions.as_dict(), **notes}
+    """The conditions actually run, with the notes on what the thesis leaves open."""
+    duration = f"{conditions.duration_s:g} s: not stated in the thesis"
+    return {**conditions.as_dict(), "duration": duration, **notes}

@@ -49,7 +49,7 @@ class ReferenceKalman:
 
     def __init__(self, params: EstimatorParams, p0: np.ndarray) -> None:
         self.dim = 2 if params.model == "cv" else 3
-        self.q = params.process_noise_psd
+        self.q = params.q
         self.r = params.measurement_std_rad**2 + params.resolution_rad**2 / 12.0
         self.p0 = p0
         self.x: np.ndarray | None = None

@@ -61,22 +61,26 @@ def test_chirp_derivatives_match_numerical_differentiation(t):
     profile = Chirp()
     ref = profile.sample(t)
     velocity, acceleration = central_derivatives(profile, t)
-    rate = 2 * math.pi * (0.1 + (2.0 - 0.1) / 20.0 * t)
+    rate = 2 * math.pi * 2.0  # the highest instantaneous frequency, f1
     assert ref.velocity == pytest.approx(velocity, abs=1e-6 * 0.5 * rate)
     assert ref.acceleration == pytest.approx(acceleration, abs=1e-5 * 0.5 * rate**2)
 
 
-def test_chirp_sweeps_from_f0_to_f1():
+def test_chirp_sweeps_from_f0_to_f1_and_back():
     profile = Chirp(amplitude=1.0, f0_hz=0.5, f1_hz=3.0, period_s=10.0)
-    # at tau the instantaneous frequency is f0 + (f1 - f0) tau / T: the velocity amplitude is 2 pi f
-    for tau, f in [(0.0, 0.5), (10.0 - 1e-9, 3.0)]:
+    # the instantaneous frequency is f0 at 0, f1 at T, f0 again at 2T: the velocity amplitude is 2 pi f
+    for tau, f in [(0.0, 0.5), (10.0, 3.0), (20.0, 0.5)]:
         ref = profile.sample(tau)
         assert math.hypot(ref.angle * 2 * math.pi * f, ref.velocity) == pytest.approx(2 * math.pi * f, rel=1e-6)
 
 
-def test_chirp_repeats_after_its_period():
+@pytest.mark.parametrize("t", [20.0, 40.0])
+def test_chirp_is_continuous_where_the_sweep_turns(t):
     profile = Chirp(period_s=20.0)
-    assert profile.sample(23.0) == profile.sample(3.0)
+    before, after = profile.sample(t - 1e-7), profile.sample(t + 1e-7)
+    assert after.angle == pytest.approx(before.angle, abs=1e-5)
+    assert after.velocity == pytest.approx(before.velocity, abs=1e-4)
+    assert after.acceleration == pytest.approx(before.acceleration, abs=1e-3)
 
 
 def test_hold():

@@ -16,7 +16,8 @@ from sbw.keys import Keys
 from sbw.messages import TorqueCommand
 from sbw.node import node_io
 from sbw.runtime import Cadence, RateKeeper, RollingStats, request_realtime
-from sbw.zenoh_io import ZenohSettings, control_publisher, subscribe_latest
+from sbw.zenoh_io import control_publisher, subscribe_latest
+from sbw.zenoh_settings import ZenohSettings
 from wheel_node.actuator import Actuator, ActuatorLimits
 from wheel_node.plant import PlantParams, PlantState, SbwPlant
 from wheel_node.sensor import Encoder, EncoderParams
@@ -90,15 +91,3 @@ def run(args: argparse.Namespace, stop: threading.Event) -> int:
                     },
                 )
     return 0
-
-
-def add_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--rt-priority", type=int, default=0, help="SCHED_FIFO priority 1-99 (default 0: normal)")
-    p.add_argument("--rate", type=float, default=1000.0, help="loop rate in Hz (default 1000)")
-    p.add_argument("--initial-angle", type=float, default=0.0, help="pinion angle at engagement, rad (default 0)")
-    p.add_argument("--stribeck", choices=("as_written", "signed"), default="as_written", help="friction form")
-    p.add_argument("--torque-limit", type=float, default=None, help="actuator torque limit, Nm (default 40)")
-    p.add_argument("--no-actuator-limits", action="store_true", help="no torque or rate limit (thesis conditions)")
-    p.add_argument("--watchdog-timeout", type=float, default=0.05, help="seconds without a command before fault")
-    p.add_argument("--seed", type=int, default=0, help="encoder noise seed")
-    p.add_argument("--spin", type=float, default=0.0, help="busy-wait this long (s) before each deadline (default 0)")

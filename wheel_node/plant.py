@@ -48,6 +48,10 @@ class PlantParams:
     def __post_init__(self) -> None:
         if self.inertia_kgm2 <= 0.0:
             raise ValueError(f"inertia must be positive, got {self.inertia_kgm2}")
+        if self.stribeck_velocity_rad_s <= 0.0:
+            raise ValueError(f"Stribeck velocity must be positive, got {self.stribeck_velocity_rad_s}")
+        if self.damping_nms < 0.0:
+            raise ValueError(f"damping must be >= 0, got {self.damping_nms}")
         if self.stribeck not in ("as_written", "signed"):
             raise ValueError(f"stribeck must be 'as_written' or 'signed', got {self.stribeck!r}")
 

@@ -1,0 +1,84 @@
+"""Replay a live run offline: the reference the controller used and the loop delay the wheel measured.
+
+Sim-to-network parity: the same plant, encoder, Kalman estimator, actuator
+limits and law as the nodes, fed th^d(t) and h(t) recorded live (from
+``sbw.evaluation.replay_inputs``), must reproduce the live tracking error.
+The live delay is sample -> actuation, so here it all sits on the command path.
+The replay starts at the first recorded sample, from its true state and plant
+time (the plant's disturbances depend on it); the law and the estimator start
+fresh there, while the live ones had been running: a short transient.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from controller_node.estimator import EstimatorParams, VelocityEstimator
+from controller_node.registry import make_controller
+from sbw.evaluation import ReplayInputs
+from sbw.signals import Reference
+from sim.closed_loop import ClosedLoop, SimConfig, SimResult, simulate
+from sim.delay import TraceDelay
+from wheel_node.actuator import Actuator, ActuatorLimits
+from wheel_node.plant import PlantParams, PlantState, SbwPlant
+from wheel_node.sensor import Encoder, EncoderParams
+
+
+@dataclass(frozen=True)
+class RecordedReference:
+    """th^d, th^d', th^d'' interpolated from samples at (non-decreasing) times, held at the ends."""
+
+    time_s: np.ndarray
+    angle_rad: np.ndarray
+    velocity_rad_s: np.ndarray
+    acceleration_rad_s2: np.ndarray
+
+    def sample(self, t: float) -> Reference:
+        return Reference(
+            float(np.interp(t, self.time_s, self.angle_rad)),
+            float(np.interp(t, self.time_s, self.velocity_rad_s)),
+            float(np.interp(t, self.time_s, self.acceleration_rad_s2)),
+        )
+
+    def reset(self) -> None:
+        pass
+
+
+@dataclass(frozen=True, slots=True)
+class ReplaySetup:
+    """The live nodes' settings that the replay must share."""
+
+    controller: str = "adaptive"
+    gains: Mapping[str, float] | None = None
+    rate_hz: float = 1000.0
+    encoder_seed: int = 0
+    actuator: ActuatorLimits = field(default_factory=ActuatorLimits.realistic)
+    stribeck: str = "as_written"
+
+
+def replay(inputs: ReplayInputs, setup: ReplaySetup | None = None) -> SimResult:
+    setup = setup or ReplaySetup()
+    if len(inputs.time_s) < 2 or len(inputs.delay_s) < 2:
+        raise ValueError("a replay needs at least two recorded samples")
+    reference = RecordedReference(inputs.time_s, inputs.angle_rad, inputs.velocity_rad_s, inputs.acceleration_rad_s2)
+    loop = ClosedLoop(
+        plant=SbwPlant(
+            PlantParams(stribeck=setup.stribeck),  # type: ignore[arg-type]
+            PlantState(inputs.start_angle_rad, inputs.start_velocity_rad_s),
+        ),
+        controller=make_controller(setup.controller, setup.gains),
+        reference=reference,
+        actuator=Actuator(setup.actuator),
+        sensor=Encoder(EncoderParams(seed=setup.encoder_seed)),
+        estimator=VelocityEstimator(EstimatorParams()),
+        command_delay=TraceDelay(inputs.delay_time_s, inputs.delay_s),
+    )
+    config = SimConfig(
+        duration_s=float(inputs.time_s[-1]) - inputs.start_time_s,
+        controller_period_s=1.0 / setup.rate_hz,
+        start_time_s=inputs.start_time_s,
+    )
+    return simulate(loop, config)
