@@ -103,4 +103,5 @@ def run_router(args: argparse.Namespace) -> int:
             stop.wait()
         finally:
             session.close()
+            print("[router] stopped: zenoh session closed", file=sys.stderr, flush=True)
     return 0

@@ -75,3 +75,4 @@ def node_io(name: str, settings: ZenohSettings, keys: Keys) -> Iterator[NodeIO]:
         token.undeclare()
     finally:
         session.close()
+        print(f"[{name}] stopped: zenoh session closed", file=sys.stderr, flush=True)
