@@ -99,6 +99,20 @@ class ArtdcParams:
             raise ValueError("artdc: beta_initial/rho_initial must exceed beta_min/rho_min")
 
 
+# The documented tuned variant (docs/thesis-notes.md, "ARTDC on this plant"): same law, four design
+# scalars changed: a steeper surface, faster adaptation, a thinner boundary layer, and s s' > 0 winning
+# the overlapping case. Outside Lemma 3.3's guarantee (its bound is ~0 for Omega = 20), measured to hold
+# the thesis delay h(t) and a constant 20 ms.
+TUNED_OVERRIDES: dict[str, float | str] = {
+    "omega": 20.0,
+    "epsilon": 0.01,
+    "alpha0": 500.0,
+    "alpha1": 500.0,
+    "alpha2": 500.0,
+    "precedence": "increase",
+}
+
+
 class ArtdcController(ControlLaw):
     name = "artdc"
 

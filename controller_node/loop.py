@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 
 from controller_node.base import ControlLaw
 from controller_node.estimator import EstimatorParams, VelocityEstimator
-from controller_node.registry import make_controller
+from controller_node.registry import make_controller, resolve_gains
 from handwheel_node.prefilter import PrefilterParams, ReferencePrefilter
 from sbw.messages import HandwheelCommand, TorqueCommand, WheelState
 from sbw.signals import Measurement, Reference
@@ -63,15 +63,16 @@ class ControllerCore:
     def __init__(
         self,
         controller: str = "adaptive",
-        gains: Mapping[str, float] | None = None,
+        gains: Mapping[str, float | str] | None = None,
         estimator: EstimatorParams | None = None,
         params: ControllerLoopParams | None = None,
+        preset: str = "",
     ) -> None:
         self.params = params or ControllerLoopParams()
         self.estimator = VelocityEstimator(estimator)
         self.counters = ControllerCounters()
-        self.law: ControlLaw = make_controller(controller, gains, self.params.torque_limit_nm)
-        self.gain_overrides: dict[str, float] = dict(gains or {})
+        self.gain_overrides = resolve_gains(controller, preset, gains)
+        self.law: ControlLaw = make_controller(controller, self.gain_overrides, self.params.torque_limit_nm)
         self._reference: Reference | None = None
         self._reference_ns = 0
         self._last_sample: WheelState | None = None
@@ -82,11 +83,19 @@ class ControllerCore:
     def controller_name(self) -> str:
         return self.law.name
 
-    def select(self, controller: str, gains: Mapping[str, float] | None = None) -> None:
-        """Switch to a fresh instance of ``controller``; ValueError (law unchanged) if invalid."""
-        law = make_controller(controller, gains, self.params.torque_limit_nm)
-        self.law, self.gain_overrides = law, dict(gains or {})
+    def select(self, controller: str, gains: Mapping[str, float] | None = None, preset: str = "") -> bool:
+        """Switch to a fresh instance of ``controller`` (preset + gains); ValueError (law unchanged) if invalid.
+
+        Idempotent: the law and gains already running are left alone (returns False),
+        so a console may re-send its selection without resetting the adaptive gains.
+        """
+        overrides = resolve_gains(controller, preset, gains)
+        if controller == self.law.name and overrides == self.gain_overrides:
+            return False
+        law = make_controller(controller, overrides, self.params.torque_limit_nm)
+        self.law, self.gain_overrides = law, overrides
         self.counters.switches += 1
+        return True
 
     def on_reference(self, command: HandwheelCommand, now_ns: int) -> None:
         self._reference = Reference(command.angle_rad, command.velocity_rad_s, command.acceleration_rad_s2)

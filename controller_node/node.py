@@ -24,7 +24,7 @@ from sbw.zenoh_settings import ZenohSettings
 
 def run(args: argparse.Namespace, stop: threading.Event) -> int:
     request_realtime("controller", args.rt_priority)
-    core = ControllerCore(args.controller, parse_gains(args.gain), params=ControllerLoopParams())
+    core = ControllerCore(args.controller, parse_gains(args.gain), params=ControllerLoopParams(), preset=args.preset)
     keys = Keys(args.vehicle)
     with node_io("controller", ZenohSettings.from_args(args), keys) as io:
         torque_pub = control_publisher(io.session, keys.torque_command)
@@ -40,7 +40,7 @@ def run(args: argparse.Namespace, stop: threading.Event) -> int:
             selection = io.decode(ControllerSelection, select_in.take())
             if selection is not None:
                 try:
-                    core.select(selection.controller, selection.gains)
+                    core.select(selection.controller, selection.gains, selection.preset)
                     selection_error = ""
                 except ValueError as exc:
                     io.count_rejected(ControllerSelection.SCHEMA)

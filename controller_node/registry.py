@@ -7,7 +7,7 @@ from collections.abc import Callable, Mapping
 from typing import Any
 
 from controller_node.adaptive import AdaptiveController, AdaptiveParams
-from controller_node.artdc import ArolcController, ArtdcController, ArtdcParams
+from controller_node.artdc import TUNED_OVERRIDES, ArolcController, ArtdcController, ArtdcParams
 from controller_node.asmc import AsmcController, AsmcParams
 from controller_node.base import ControlLaw
 from controller_node.pid import PidController, PidParams
@@ -19,6 +19,28 @@ CONTROLLERS: dict[str, tuple[Callable[..., ControlLaw], type]] = {
     "arolc": (ArolcController, ArtdcParams),
     "pid": (PidController, PidParams),
 }
+
+
+# Named gain sets: "" is the thesis's (as written); "tuned" the documented ARTDC variant.
+PRESETS: dict[str, dict[str, Mapping[str, float | str]]] = {
+    "artdc": {"tuned": TUNED_OVERRIDES},
+    "arolc": {"tuned": TUNED_OVERRIDES},
+}
+
+
+def resolve_gains(
+    controller: str, preset: str = "", gains: Mapping[str, Override] | None = None
+) -> dict[str, Override]:
+    """A preset's overrides with ``gains`` on top; ValueError for an unknown controller or preset."""
+    _lookup(controller)
+    if not preset:
+        return dict(gains or {})
+    try:
+        base = PRESETS[controller][preset]
+    except KeyError:
+        known = ", ".join(PRESETS.get(controller, {})) or "none"
+        raise ValueError(f"{controller}: unknown preset {preset!r} (known: {known})") from None
+    return {**base, **dict(gains or {})}
 
 
 def controller_names() -> list[str]:

@@ -78,14 +78,17 @@ class HandwheelCore:
         self._last_t = 0.0
         self._last = Reference(0.0)
 
-    def set_profile(self, spec: str, t: float) -> None:
-        """Switch at time t; ValueError (nothing changes) for a bad spec."""
+    def set_profile(self, spec: str, t: float) -> bool:
+        """Switch at time t; ValueError (nothing changes) for a bad spec. The running spec is a no-op."""
+        if spec == self.spec:
+            return False
         profile = parse_profile(spec)
         self.profile, self.spec, self._origin = profile, spec, t
         new = profile.sample(0.0)
         self._offset.angle = self._last.angle - new.angle
         self._offset.velocity = self._last.velocity - new.velocity
         self._offset.acceleration = self._last.acceleration - new.acceleration
+        return True
 
     def set_target(self, angle: float, t: float) -> None:
         """Steer by hand: switch to (or move) the manual target."""
@@ -93,6 +96,7 @@ class HandwheelCore:
             self.profile.angle = angle
         else:
             self.set_profile(f"manual:{angle!r}", t)
+            self.spec = "manual"
 
     def sample(self, t: float) -> Reference:
         dt = max(t - self._last_t, 0.0)

@@ -33,6 +33,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--router-port", type=int, default=7447, help="router port for --topology routed (default 7447)")
     p.add_argument("--vehicle", default="demo", help="vehicle name (keys under sbw/<vehicle>/)")
     add_rt_priority_arg(p, default=50)
+    p.add_argument("--console-port", type=int, default=8080, help="port of the browser console (default 8080)")
+    p.add_argument("--no-console", action="store_true", help="do not start the browser console")
     p.add_argument("--json", action="store_true", help="print one JSON object (with --duration)")
     p.set_defaults(handler=run_demo)
 
@@ -44,15 +46,41 @@ def node_commands(args: argparse.Namespace) -> dict[str, list[str]]:
     rt = ["--rt-priority", str(args.rt_priority)]
     return {
         "wheel": ["wheel", "--rate", str(args.rate), "--initial-angle", str(args.initial_angle), *rt, *common],
-        "controller": ["controller", "--controller", args.controller, *gains, *rt, *common],
+        "controller": ["controller", "--controller", args.controller, "--preset", args.preset, *gains, *rt, *common],
         "handwheel": ["handwheel", "--profile", args.profile, "--rate", str(args.rate), *common],
+        **(
+            {}
+            if args.no_console
+            else {
+                "console": [
+                    "console",
+                    "--port",
+                    str(args.console_port),
+                    "--controller",
+                    args.controller,
+                    "--preset",
+                    args.preset,
+                    "--profile",
+                    args.profile,
+                    *common,
+                ]
+            }
+        ),
     }
 
 
 def run_demo(args: argparse.Namespace) -> int:
     from handwheel_node.source import parse_profile
     from sbw.keys import Keys
-    from sbw.launcher import Ports, ProcessGroup, describe, node_settings, observer_settings, router_settings
+    from sbw.launcher import (
+        Ports,
+        ProcessGroup,
+        describe,
+        node_settings,
+        observer_settings,
+        router_settings,
+        wait_for_port,
+    )
     from sbw.observer import Observer
     from sbw.runtime import stop_on_signals
     from sbw.zenoh_io import open_session
@@ -71,12 +99,17 @@ def run_demo(args: argparse.Namespace) -> int:
         try:
             if args.topology == "routed":
                 settings = router_settings(ports)
-                group.start("router", ["router", *settings.as_flags()], describe(settings))
+                rt = ["--rt-priority", str(args.rt_priority)]
+                group.start("router", ["router", *rt, *settings.as_flags()], describe(settings))
+                if not wait_for_port(ports.router):  # clients give up at once on a router not yet listening
+                    raise UsageError(f"the router did not listen on port {ports.router}")
             for name, command in node_commands(args).items():
                 settings = node_settings(args.topology, name, ports)
                 group.start(name, [*command, *settings.as_flags()], describe(settings))
             print(f"sbw demo ({args.topology}, {args.controller}, profile {args.profile}):", file=sys.stderr)
             print(group.table(), file=sys.stderr, flush=True)
+            if not args.no_console:
+                print(f"console: http://127.0.0.1:{args.console_port}/", file=sys.stderr, flush=True)
             session = open_session(observer_settings(args.topology, ports), "observer")
             try:
                 observer = Observer(session, keys)

@@ -20,6 +20,7 @@ PROFILE_HELP = (
 
 
 def add_gain_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--preset", default="", help="a named gain set of the law (artdc, arolc: tuned)")
     p.add_argument("--gain", action="append", default=[], metavar="NAME=VALUE", help="override a gain of the law")
 
 
@@ -52,10 +53,21 @@ def handwheel_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rate", type=float, default=1000.0, help="publish rate in Hz (default 1000)")
 
 
+def console_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--host", default="127.0.0.1", help="address the page is served on (default 127.0.0.1)")
+    p.add_argument("--port", type=int, default=8080, help="port of the page (default 8080)")
+    p.add_argument("--controller", choices=CONTROLLERS, default="adaptive", help="the law the nodes start with")
+    p.add_argument("--preset", default="", help="its preset (artdc, arolc: tuned)")
+    p.add_argument("--profile", default="sine", help="the profile the hand-wheel node starts with")
+    p.add_argument("--steering-ratio", type=float, default=12.0, help="pinion : road-wheel angle (default 12)")
+    p.add_argument("--rate", type=float, default=30.0, help="browser update rate in Hz (default 30)")
+
+
 NODES: dict[str, tuple[str, Callable[[argparse.ArgumentParser], None], str]] = {
     "wheel": ("wheel_node.node", wheel_args, "the wheel node: SBW plant in real time, encoder, actuator, watchdog"),
     "controller": ("controller_node.node", controller_args, "the controller node: Kalman filter + law per sample"),
     "handwheel": ("handwheel_node.node", handwheel_args, "the hand-wheel node: the driver's reference"),
+    "console": ("handwheel_node.console", console_args, "the operator console in the browser (viser)"),
 }
 
 
@@ -66,6 +78,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         add_zenoh_args(p)
         p.set_defaults(handler=_node_handler(module))
     p = sub.add_parser("router", help="a Zenoh router (a Python session in router mode) for multi-machine use")
+    add_rt_priority_arg(p)
     add_zenoh_args(p)
     p.set_defaults(handler=run_router)
 
@@ -82,9 +95,10 @@ def _node_handler(module: str) -> Callable[[argparse.Namespace], int]:
 
 
 def run_router(args: argparse.Namespace) -> int:
-    from sbw.runtime import stop_on_signals
+    from sbw.runtime import request_realtime, stop_on_signals
     from sbw.zenoh_io import open_session
 
+    request_realtime("router", args.rt_priority)  # in a routed loop the router is on the critical path
     settings = ZenohSettings.from_args(args)
     listen = settings.listen or (() if settings.config_file else (f"tcp/{LOOPBACK}:{ROUTER_PORT}",))
     settings = ZenohSettings(

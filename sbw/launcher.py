@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -52,6 +53,18 @@ def observer_settings(topology: Topology, ports: Ports) -> ZenohSettings:
 
 def router_settings(ports: Ports) -> ZenohSettings:
     return ZenohSettings(mode="router", listen=(f"tcp/{LOOPBACK}:{ports.router}",), no_multicast_scouting=True)
+
+
+def wait_for_port(port: int, timeout_s: float = 15.0, host: str = LOOPBACK) -> bool:
+    """True once something accepts TCP connections on host:port (a router that has started listening)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        try:
+            with socket.create_connection((host, port), timeout=0.2):
+                return True
+        except OSError:
+            time.sleep(0.05)
+    return False
 
 
 def describe(settings: ZenohSettings) -> str:

@@ -58,13 +58,14 @@ class Message:
             raise MessageError(f"{cls.SCHEMA}: payload of {len(payload)} bytes exceeds {MAX_PAYLOAD_BYTES}")
         try:
             body = json.loads(payload, parse_constant=_reject_constant)
-        except (ValueError, UnicodeDecodeError) as exc:
-            raise MessageError(f"{cls.SCHEMA}: not JSON ({exc})") from None
+        except (ValueError, UnicodeDecodeError, RecursionError) as exc:
+            raise MessageError(f"{cls.SCHEMA}: not JSON ({type(exc).__name__})") from None
         if not isinstance(body, dict):
             raise MessageError(f"{cls.SCHEMA}: expected a JSON object, got {type(body).__name__}")
         if body.pop("schema", None) != cls.SCHEMA:
             raise MessageError(f"expected schema {cls.SCHEMA!r}")
-        if body.pop("version", None) != cls.VERSION:
+        version = body.pop("version", None)
+        if isinstance(version, bool) or version != cls.VERSION:  # true == 1 in Python; 1.0 == 1 as in JSON Schema
             raise MessageError(f"{cls.SCHEMA}: unsupported version (this build reads {cls.VERSION})")
         spec = _field_specs(cls)
         missing = [name for name, (_, required, _) in spec.items() if required and name not in body]
@@ -167,7 +168,8 @@ class ControllerSelection(Message):
 
     SCHEMA: ClassVar[str] = "sbw.ControllerSelection"
     controller: str = ""
-    gains: dict[str, float] = field(default_factory=dict)
+    preset: str = ""  # a named gain set of the law ("" = the thesis's), see controller_node.registry.PRESETS
+    gains: dict[str, float] = field(default_factory=dict)  # on top of the preset
 
 
 @dataclass(frozen=True, slots=True)
@@ -231,7 +233,10 @@ def _check(schema: str, name: str, kind: Any, bounds: tuple[float, float] | None
     if kind is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise MessageError(f"{where}: expected a number")
-        value = float(value)
+        try:
+            value = float(value)
+        except OverflowError:  # a JSON integer of hundreds of digits
+            raise MessageError(f"{where}: out of range") from None
         if not math.isfinite(value):
             raise MessageError(f"{where}: not finite")
         return _in_bounds(where, value, bounds)

@@ -27,6 +27,7 @@ class NodeIO:
     started_s: float = field(default_factory=time.monotonic)
     rejected: dict[str, int] = field(default_factory=dict)
     _status_seq: int = 0
+    _decoder_faults: int = 0
     _status_pub: zenoh.Publisher | None = None
 
     def decode(self, cls: type[M], payload: bytes | None) -> M | None:
@@ -37,7 +38,12 @@ class NodeIO:
             return cls.decode(payload)
         except MessageError:
             self.count_rejected(cls.SCHEMA)
-            return None
+        except Exception as exc:  # a decoder bug must not take the node down: count it, say it once
+            self.count_rejected(cls.SCHEMA)
+            if not self._decoder_faults:
+                print(f"[{self.name}] rejected a {cls.SCHEMA} the decoder did not expect: {exc!r}", file=sys.stderr)
+            self._decoder_faults += 1
+        return None
 
     def count_rejected(self, schema: str) -> None:
         """A message that decoded but was refused (a bad selection or setting), or did not decode."""

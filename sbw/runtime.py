@@ -10,6 +10,7 @@ are skipped, counted as misses too, rather than run in a burst.
 
 from __future__ import annotations
 
+import gc
 import os
 import signal
 import sys
@@ -26,11 +27,18 @@ NS = 1_000_000_000
 
 
 def request_realtime(node: str, priority: int) -> bool:
-    """SCHED_FIFO at ``priority`` (1-99) for this thread and the threads it starts later: call it first.
+    """Prepare a real-time loop: no cyclic GC pauses, and SCHED_FIFO at ``priority`` (1-99) if asked.
 
-    Without permission (not root, no CAP_SYS_NICE) or on another OS the node
-    keeps normal priority and says so on stderr. ``priority <= 0``: not asked.
+    The cyclic garbage collector is frozen and disabled (as openpilot does in
+    its real-time processes): the loops make no reference cycles, reference
+    counting frees their garbage, and a collection pause can exceed a period.
+    SCHED_FIFO applies to this thread and the threads it starts later, so call
+    this first. Without permission (not root, no CAP_SYS_NICE) or on another OS
+    the node keeps normal priority and says so on stderr.
     """
+    gc.collect()
+    gc.freeze()
+    gc.disable()
     if priority <= 0:
         return False
     try:

@@ -17,6 +17,11 @@ import zenoh
 from sbw.zenoh_settings import LOOPBACK, ROUTER_PORT, ZenohSettings, loopback_mesh
 
 
+def one_line(exc: BaseException) -> str:
+    """Zenoh's errors can span lines (a JSON5 parser's caret diagram): one line for the CLI."""
+    return " ".join(str(exc).split())
+
+
 def build_config(settings: ZenohSettings, node: str) -> zenoh.Config:
     """A zenoh.Config from the settings; the loopback mesh when nothing is given. ValueError on bad input."""
     if not (settings.connect or settings.listen or settings.config_file):
@@ -44,7 +49,7 @@ def build_config(settings: ZenohSettings, node: str) -> zenoh.Config:
                 raise ValueError(f"--cfg takes KEY:VALUE, got {item!r}")
             conf.insert_json5(key, value)
     except zenoh.ZError as exc:
-        raise ValueError(f"zenoh configuration: {exc}") from None
+        raise ValueError(f"zenoh configuration: {one_line(exc)}") from None
     return conf
 
 
@@ -53,7 +58,7 @@ def open_session(settings: ZenohSettings, node: str) -> zenoh.Session:
     try:
         return zenoh.open(conf)
     except zenoh.ZError as exc:
-        raise ValueError(f"cannot open a zenoh session: {exc}") from None
+        raise ValueError(f"cannot open a zenoh session: {one_line(exc)}") from None
 
 
 def control_publisher(session: zenoh.Session, key: str) -> zenoh.Publisher:

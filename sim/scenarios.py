@@ -11,6 +11,7 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, field
 
+from controller_node.artdc import TUNED_OVERRIDES as ARTDC_TUNED
 from controller_node.registry import make_controller
 from handwheel_node.profiles import Sine
 from sim.closed_loop import ClosedLoop, SimConfig, SimResult, simulate
@@ -90,17 +91,6 @@ TABLE_2 = (
 )
 CH2_CONDITIONS = Conditions()
 
-# Chapter 3. The tuned set keeps the law's structure and changes four design scalars
-# (see docs/thesis-notes.md, "ARTDC on this plant"): a steeper surface, faster
-# adaptation, a thinner boundary layer, and s s' > 0 winning the overlapping case.
-ARTDC_TUNED: Mapping[str, float | str] = {
-    "omega": 20.0,
-    "epsilon": 0.01,
-    "alpha0": 500.0,
-    "alpha1": 500.0,
-    "alpha2": 500.0,
-    "precedence": "increase",
-}
 CH3_RUNS = (
     RunSpec("Scenario 1 (AROLC)", "arolc"),
     RunSpec("Scenario 2 (ARTDC)", "artdc"),

@@ -1,0 +1,147 @@
+"""Message codec cost against the 1 ms loop budget (issue 3: switch codec if JSON costs more than 10 %).
+
+Per 1 kHz loop, the critical path encodes and decodes one WheelState and one
+TorqueCommand (the wheel encodes the state, the controller decodes it and
+encodes the torque, the wheel decodes the torque). This measures that with the
+project's validating JSON codec and, side by side in the same run, a plain
+``struct`` packing of the same fields (no validation) as the fastest
+reasonable alternative, and prints the share of the 1 ms budget and the ratio.
+Best of ``--repeats`` timings of ``--number`` round trips each.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import struct
+import sys
+import timeit
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from sbw.messages import TorqueCommand, WheelState
+
+BUDGET_S = 1e-3
+STATE = WheelState(
+    seq=123456,
+    stamp_ns=98765432101234,
+    plant_time_s=12.345,
+    measured_angle_rad=0.5123,
+    true_angle_rad=0.5121,
+    true_velocity_rad_s=0.87,
+    applied_torque_nm=6.5,
+    applied_sample_seq=123455,
+    loop_delay_s=0.00098,
+    reference_angle_rad=0.5119,
+    tracking_error_rad=0.0002,
+    watchdog="engaged",
+)
+TORQUE = TorqueCommand(
+    seq=123450,
+    stamp_ns=98765432102234,
+    torque_nm=6.4,
+    sample_seq=123456,
+    sample_stamp_ns=98765432101234,
+    reference_angle_rad=0.5119,
+    reference_velocity_rad_s=0.86,
+    reference_acceleration_rad_s2=-0.49,
+    estimated_velocity_rad_s=0.871,
+    controller="adaptive",
+    surface=0.012,
+    saturated=False,
+    gains={"K0": 2.1, "K1": 0.04},
+)
+STATE_FMT = struct.Struct("<qqddddddqdddB")
+TORQUE_FMT = struct.Struct("<qqdqqddddd?dd")
+
+
+def json_round_trip() -> None:
+    WheelState.decode(STATE.encode())
+    TorqueCommand.decode(TORQUE.encode())
+
+
+def struct_round_trip() -> None:
+    s, t = STATE, TORQUE
+    STATE_FMT.unpack(
+        STATE_FMT.pack(
+            s.seq,
+            s.stamp_ns,
+            s.plant_time_s,
+            s.measured_angle_rad,
+            s.true_angle_rad,
+            s.true_velocity_rad_s,
+            s.applied_torque_nm,
+            s.loop_delay_s,
+            s.applied_sample_seq,
+            s.reference_angle_rad,
+            s.tracking_error_rad,
+            0.0,
+            1,
+        )
+    )
+    TORQUE_FMT.unpack(
+        TORQUE_FMT.pack(
+            t.seq,
+            t.stamp_ns,
+            t.torque_nm,
+            t.sample_seq,
+            t.sample_stamp_ns,
+            t.reference_angle_rad,
+            t.reference_velocity_rad_s,
+            t.reference_acceleration_rad_s2,
+            t.estimated_velocity_rad_s,
+            t.surface,
+            t.saturated,
+            t.gains["K0"],
+            t.gains["K1"],
+        )
+    )
+
+
+def best(fn, number: int, repeats: int) -> float:  # type: ignore[no-untyped-def]
+    return min(timeit.repeat(fn, number=number, repeat=repeats)) / number
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--number", type=int, default=5000)
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args()
+    t_json = best(json_round_trip, args.number, args.repeats)
+    t_struct = best(struct_round_trip, args.number, args.repeats)
+    share = t_json / BUDGET_S
+    result = {
+        "json_round_trip_us": t_json * 1e6,
+        "struct_round_trip_us": t_struct * 1e6,
+        "json_share_of_1ms_budget": share,
+        "ratio_json_over_struct": t_json / t_struct,
+        "wire_bytes": {
+            "wheel_state_json": len(STATE.encode()),
+            "torque_command_json": len(TORQUE.encode()),
+            "wheel_state_struct": STATE_FMT.size,
+            "torque_command_struct": TORQUE_FMT.size,
+        },
+        "json_below_10pct": share < 0.10,
+    }
+    if args.json:
+        print(json.dumps(result))
+    else:
+        print("per loop (encode + decode of one WheelState and one TorqueCommand):")
+        print(
+            f"  validating JSON  {t_json * 1e6:7.1f} us = {100 * share:.1f} % of the 1 ms budget "
+            f"({result['wire_bytes']['wheel_state_json']} + {result['wire_bytes']['torque_command_json']} bytes)"
+        )
+        print(
+            f"  plain struct     {t_struct * 1e6:7.1f} us ({STATE_FMT.size} + {TORQUE_FMT.size} bytes, no validation)"
+        )
+        print(
+            f"  ratio JSON/struct {result['ratio_json_over_struct']:.1f}x; JSON below 10 % of the budget: "
+            f"{'yes, JSON stays' if share < 0.10 else 'NO: switch codec'}"
+        )
+    return 0 if share < 0.10 else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

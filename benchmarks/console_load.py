@@ -1,0 +1,126 @@
+"""Does the 1 kHz loop keep up with the operator console open in a browser? Measured side by side.
+
+Starts the wheel, controller, hand-wheel and console nodes (as ``sbw demo``
+does), then measures the wheel's deadline-miss ratio and sample-to-actuation
+delay over ``--duration`` s twice: with nobody on the console page, then with
+a real headless Chromium (software WebGL) showing it and the console streaming
+to it. Target (issue 4, from issue 3): deadline misses < 0.5 % with the browser.
+
+Here the browser runs on the same 2 cores as the loop, the worst case; an
+operator would normally open the page on another machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from benchmarks.loop_latency import free_port_block, log  # noqa: E402
+from sbw.evaluation import engaged, live_run  # noqa: E402
+from sbw.keys import Keys  # noqa: E402
+from sbw.launcher import Ports, ProcessGroup, describe, node_settings, observer_settings  # noqa: E402
+from sbw.observer import Observer  # noqa: E402
+from sbw.zenoh_io import open_session  # noqa: E402
+from tests.browser_driver import console_page, missing_browser  # noqa: E402
+
+
+def window(observer: Observer, duration_s: float) -> dict[str, float]:
+    """Deadline misses and loop delay of the wheel over the next ``duration_s`` seconds."""
+    before = observer.status("wheel")
+    observer.clear()
+    time.sleep(duration_s)
+    after = observer.status("wheel")
+    run = live_run(engaged(observer.snapshot().states))
+    if before is None or after is None or run.samples == 0:
+        raise RuntimeError("no wheel status or samples in the window")
+
+    def delta(name: str) -> float:
+        return after.counters.get(name, 0.0) - before.counters.get(name, 0.0)
+
+    released = delta("ticks") + delta("skipped_deadlines")
+    delays = run.loop_delay_s * 1e3
+    return {
+        "deadline_miss_ratio": delta("deadline_misses") / released if released else 1.0,
+        "ticks_released": released,
+        "loop_delay_p50_ms": float(np.percentile(delays, 50)),
+        "loop_delay_p99_ms": float(np.percentile(delays, 99)),
+        "rms_error_deg": float(np.sqrt(np.mean(np.degrees(run.tracking_error_rad) ** 2))),
+    }
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--duration", type=float, default=20.0, help="seconds per window (default 20)")
+    parser.add_argument("--rt-priority", type=int, default=50, help="SCHED_FIFO priority of wheel and controller")
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args()
+    if (why := missing_browser()) is not None:
+        print(f"console_load: cannot run: {why}", file=sys.stderr)
+        return 2
+    base = free_port_block(6)
+    ports, http_port, vehicle = Ports(base, base + 4), base + 5, f"load{base}"
+    group = ProcessGroup()
+    session = open_session(observer_settings("p2p", ports), "observer")
+    observer = Observer(session, Keys(vehicle))
+    try:
+        rt = ["--rt-priority", str(args.rt_priority)]
+        commands = {
+            "wheel": ["wheel", *rt],
+            "controller": ["controller", *rt],
+            "handwheel": ["handwheel"],
+            "console": ["console", "--port", str(http_port)],
+        }
+        for name, command in commands.items():
+            settings = node_settings("p2p", name, ports)
+            group.start(name, [*command, "--vehicle", vehicle, *settings.as_flags()], describe(settings))
+        deadline = time.monotonic() + 40
+        while (s := observer.latest_state()) is None or s.watchdog != "engaged":
+            if time.monotonic() > deadline or group.exited():
+                raise RuntimeError("the loop did not close")
+            time.sleep(0.05)
+        time.sleep(2.0)
+        log(f"window 1: console up, no browser, {args.duration:g} s")
+        without = window(observer, args.duration)
+        log("opening the console in headless Chromium")
+        with console_page(f"http://127.0.0.1:{http_port}/"):
+            time.sleep(3.0)  # past the page's start-up (shader compilation)
+            log(f"window 2: browser connected, {args.duration:g} s")
+            with_browser = window(observer, args.duration)
+    finally:
+        observer.close()
+        session.close()
+        group.stop()
+    result = {
+        "without_browser": without,
+        "with_browser": with_browser,
+        "ratio_misses_with_over_without": (
+            with_browser["deadline_miss_ratio"] / without["deadline_miss_ratio"]
+            if without["deadline_miss_ratio"]
+            else None
+        ),
+        "target_met_with_browser": with_browser["deadline_miss_ratio"] < 0.005,
+    }
+    if args.json:
+        print(json.dumps(result))
+    else:
+        for name, w in (("without browser", without), ("with browser", with_browser)):
+            print(
+                f"{name:<16} deadline misses {100 * w['deadline_miss_ratio']:6.3f} % "
+                f"of {w['ticks_released']:.0f} ticks, "
+                f"loop delay p50 {w['loop_delay_p50_ms']:.3f} ms p99 {w['loop_delay_p99_ms']:.3f} ms, "
+                f"RMS error {w['rms_error_deg']:.3f} deg"
+            )
+        print(f"target (misses < 0.5 % with the browser): {'met' if result['target_met_with_browser'] else 'NOT met'}")
+    return 0 if result["target_met_with_browser"] else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

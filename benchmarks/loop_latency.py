@@ -1,0 +1,229 @@
+"""Loop latency of the distributed SBW loop against the raw Zenoh floor, measured in one run.
+
+(a) floor: a zenoh-python ping-pong between two processes on loopback (same
+    QoS as the control traffic: express, REAL_TIME, DROP; a payload the size of
+    a wheel-state message), round-trip time percentiles;
+(b) the SBW loop: the wheel, controller and hand-wheel nodes as separate
+    processes, the chapter-2 adaptive law tracking sin(t) at 1 kHz, for
+    ``--duration`` s: the wheel's sample-to-actuation delay (its own clock) and
+    its deadline-miss ratio (ticks completing after release + period).
+
+Targets (issue 3): loop p50 <= 1.5 x raw RTT p50 + 0.3 ms; deadline misses < 0.5 %.
+Exit status 0 when both hold. ``--json`` prints one JSON object.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import zenoh
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from sbw.evaluation import engaged, live_run  # noqa: E402
+from sbw.keys import Keys  # noqa: E402
+from sbw.launcher import Ports, ProcessGroup, describe, node_settings, observer_settings  # noqa: E402
+from sbw.messages import WheelState  # noqa: E402
+from sbw.observer import Observer  # noqa: E402
+from sbw.zenoh_io import control_publisher, open_session  # noqa: E402
+from sbw.zenoh_settings import ZenohSettings  # noqa: E402
+
+PAYLOAD = WheelState(seq=1, stamp_ns=1, watchdog="engaged").encode()
+PING, PONG = "bench/ping", "bench/pong"
+
+
+def log(message: str) -> None:
+    print(f"[loop_latency] {message}", file=sys.stderr, flush=True)
+
+
+def free_port_block(count: int) -> int:
+    """A base port with ``count`` consecutive free ports on 127.0.0.1."""
+    for base in range(20000, 60000, 97):
+        sockets = []
+        try:
+            for port in range(base, base + count):
+                s = socket.socket()
+                s.bind(("127.0.0.1", port))
+                sockets.append(s)
+            return base
+        except OSError:
+            continue
+        finally:
+            for s in sockets:
+                s.close()
+    raise RuntimeError("no free port block")
+
+
+def pong(port: int) -> None:
+    """Echo every ping from a blocking main-thread recv() loop (child process: ``loop_latency.py pong PORT``)."""
+    settings = ZenohSettings(mode="peer", listen=(f"tcp/127.0.0.1:{port}",), no_multicast_scouting=True)
+    with open_session(settings, "pong") as session:
+        pub = control_publisher(session, PONG)
+        sub = session.declare_subscriber(PING, zenoh.handlers.FifoChannel(1024))
+        while True:
+            payload = sub.recv().payload.to_bytes()
+            if payload == b"stop":
+                return
+            pub.put(payload)
+
+
+def ping_pong(samples: int) -> dict[str, float]:
+    """The floor: put, then block in recv() for the echo; no Python thread handoff on either side."""
+    port = free_port_block(1)
+    child = subprocess.Popen([sys.executable, __file__, "pong", str(port)], stdin=subprocess.DEVNULL)
+    try:
+        settings = ZenohSettings(mode="peer", connect=(f"tcp/127.0.0.1:{port}",), no_multicast_scouting=True)
+        with open_session(settings, "ping") as session:
+            pub = control_publisher(session, PING)
+            sub = session.declare_subscriber(PONG, zenoh.handlers.FifoChannel(1024))
+            deadline = time.monotonic() + 20
+            while time.monotonic() < deadline:  # wait for the link
+                pub.put(PAYLOAD)
+                time.sleep(0.05)
+                if sub.try_recv() is not None:
+                    break
+            while sub.try_recv() is not None:
+                pass
+            rtts: list[float] = []
+            for _ in range(samples + 200):
+                t0 = time.perf_counter_ns()
+                pub.put(PAYLOAD)
+                sub.recv()
+                rtts.append((time.perf_counter_ns() - t0) / 1e6)
+            pub.put(b"stop")
+            sub.undeclare()
+    finally:
+        try:
+            child.wait(5)
+        except subprocess.TimeoutExpired:
+            child.kill()
+            child.wait()
+    values = np.array(rtts[200:])
+    return {
+        "samples": len(values),
+        "p50_ms": float(np.percentile(values, 50)),
+        "p99_ms": float(np.percentile(values, 99)),
+        "max_ms": float(values.max()),
+    }
+
+
+def sbw_loop(duration_s: float, rt_priority: int, topology: str) -> dict[str, object]:
+    base = free_port_block(5)
+    ports = Ports(base, base + 4)
+    vehicle = f"bench{base}"
+    keys = Keys(vehicle)
+    group = ProcessGroup()
+    observer_session = open_session(observer_settings(topology, ports), "observer")
+    observer = Observer(observer_session, keys)
+    try:
+        if topology == "routed":
+            group.start("router", ["router", "-l", f"tcp/127.0.0.1:{ports.router}", "--no-multicast-scouting"], "")
+        commands = {
+            "wheel": ["wheel", "--rt-priority", str(rt_priority)],
+            "controller": ["controller", "--rt-priority", str(rt_priority)],
+            "handwheel": ["handwheel"],
+        }
+        for name, command in commands.items():
+            settings = node_settings(topology, name, ports)  # type: ignore[arg-type]
+            group.start(name, [*command, "--vehicle", vehicle, *settings.as_flags()], describe(settings))
+        deadline = time.monotonic() + 30
+        while True:
+            state = observer.latest_state()
+            if state is not None and state.watchdog == "engaged":
+                break
+            if time.monotonic() > deadline or group.exited():
+                raise RuntimeError("the SBW loop did not close")
+            time.sleep(0.05)
+        time.sleep(1.0)  # skip the engagement transient
+        before = observer.status("wheel")
+        observer.clear()
+        log(f"measuring the SBW loop for {duration_s:g} s")
+        time.sleep(duration_s)
+        after = observer.status("wheel")
+        states = engaged(observer.snapshot().states)
+    finally:
+        observer.close()
+        observer_session.close()
+        group.stop()
+    run = live_run(states)
+    if before is None or after is None or run.samples == 0:
+        raise RuntimeError("no wheel status or no samples")
+
+    def delta(name: str) -> float:
+        return after.counters.get(name, 0.0) - before.counters.get(name, 0.0)
+
+    released = delta("ticks") + delta("skipped_deadlines")
+    delays_ms = run.loop_delay_s * 1e3
+    return {
+        "topology": topology,
+        "duration_s": duration_s,
+        "rt_priority": rt_priority,
+        "commands_applied": int(delta("commands_applied")),
+        "ticks_released": int(released),
+        "loop_delay_p50_ms": float(np.percentile(delays_ms, 50)),
+        "loop_delay_p99_ms": float(np.percentile(delays_ms, 99)),
+        "loop_delay_max_ms": float(delays_ms.max()),
+        "deadline_miss_ratio": delta("deadline_misses") / released if released else 1.0,
+        "rms_error_deg": float(np.sqrt(np.mean(np.degrees(run.tracking_error_rad) ** 2))),
+    }
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--duration", type=float, default=60.0, help="seconds of SBW loop (default 60)")
+    parser.add_argument("--samples", type=int, default=2000, help="ping-pong round trips (default 2000)")
+    parser.add_argument("--topology", choices=("p2p", "routed"), default="p2p")
+    parser.add_argument("--rt-priority", type=int, default=50, help="SCHED_FIFO priority of wheel and controller")
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args()
+    log(f"raw zenoh ping-pong, {args.samples} round trips")
+    floor = ping_pong(args.samples)
+    loop = sbw_loop(args.duration, args.rt_priority, args.topology)
+    budget_ms = 1.5 * floor["p50_ms"] + 0.3
+    checks = {
+        "loop_p50_within_1.5x_rtt_plus_0.3ms": loop["loop_delay_p50_ms"] <= budget_ms,  # type: ignore[operator]
+        "deadline_misses_below_0.5pct": loop["deadline_miss_ratio"] < 0.005,  # type: ignore[operator]
+    }
+    result = {
+        "raw_round_trip": floor,
+        "sbw_loop": loop,
+        "ratio_loop_p50_over_rtt_p50": loop["loop_delay_p50_ms"] / floor["p50_ms"],  # type: ignore[operator]
+        "loop_p50_budget_ms": budget_ms,
+        "checks": checks,
+    }
+    if args.json:
+        print(json.dumps(result))
+    else:
+        print(
+            f"(a) raw zenoh ping-pong RTT: p50 {floor['p50_ms']:.3f} ms, p99 {floor['p99_ms']:.3f} ms "
+            f"({floor['samples']} round trips)"
+        )
+        print(
+            f"(b) SBW loop sample->actuation ({loop['topology']}, {loop['duration_s']:g} s, "
+            f"{loop['commands_applied']} commands): p50 {loop['loop_delay_p50_ms']:.3f} ms, "
+            f"p99 {loop['loop_delay_p99_ms']:.3f} ms, max {loop['loop_delay_max_ms']:.3f} ms; "
+            f"deadline misses {100 * loop['deadline_miss_ratio']:.3f} % of {loop['ticks_released']} ticks; "  # type: ignore[operator]
+            f"RMS error {loop['rms_error_deg']:.3f} deg"
+        )
+        print(
+            f"ratio loop p50 / RTT p50: {result['ratio_loop_p50_over_rtt_p50']:.1f}x; "
+            f"budget 1.5 x RTT + 0.3 ms = {budget_ms:.3f} ms"
+        )
+        for name, ok in checks.items():
+            print(f"  {name}: {'yes' if ok else 'NO'}")
+    return 0 if all(checks.values()) else 1
+
+
+if __name__ == "__main__":
+    if sys.argv[1:2] == ["pong"]:
+        pong(int(sys.argv[2]))
+    else:
+        sys.exit(main())

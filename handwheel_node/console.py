@@ -1,0 +1,478 @@
+"""Operator console: a viser page with the car in 3D, steering and tuning controls, live plots.
+
+A thin adapter. The 1 kHz wheel state and hand-wheel command are read through
+depth-1 ring channels polled at the console's rate; node status and liveliness
+arrive through small callbacks; GUI callbacks only record a request. One loop
+at ``rate_hz`` (30 Hz) drains the requests, publishes them over Zenoh to the
+node that owns them (HandwheelSetting on .../handwheel/set, ControllerSelection
+on .../controller/select), and updates the scene, the
+status panel and, at a third of the rate, the plots. A choice the operator
+made is re-sent once a second; the nodes apply it idempotently, so a node
+that restarts picks it up. The console may run on another machine than the nodes.
+
+Scene (+Z up, the car's frame: x forward, y left): the car body and wheels,
+the front wheels and the rack following the measured pinion angle through the
+steering ratio, a translucent ghost of the front wheels at the commanded
+angle, the hand-wheel turning with the command, and the ground with the path
+the car has driven at the chosen speed (kinematic bicycle). The view stays
+centred on the car: the world moves underneath it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import viser
+import viser.transforms as vtf
+import zenoh
+
+from controller_node.registry import default_params, make_params, resolve_gains
+from handwheel_node.bicycle import Bicycle, BicycleParams
+from handwheel_node.console_model import (
+    GAIN_SLIDERS,
+    LAW_CHOICES,
+    PROFILE_CHOICES,
+    RollingPlots,
+    artdc_bound_ms,
+    status_markdown,
+)
+from sbw.keys import Keys
+from sbw.messages import ControllerSelection, HandwheelCommand, HandwheelSetting, MessageError, NodeStatus, WheelState
+
+RACK_VISUAL_SCALE = 20.0  # the rack moves i_rc * th = 8 mm per rad: drawn 20x larger
+TRAIL_POINTS = 600
+RELATIVE_TIME = {"x": {"time": False, "auto": True}, "y": {"auto": True}}  # seconds before now, not dates
+
+
+@dataclass
+class Requests:
+    """What the operator asked for since the loop last looked (written by GUI callbacks)."""
+
+    lock: threading.Lock = field(default_factory=threading.Lock)
+    target_deg: float | None = None
+    profile: str | None = None
+    law: str | None = None
+    gains: dict[str, float] = field(default_factory=dict)
+    speed_kmh: float = 30.0
+
+    def take(self) -> tuple[float | None, str | None, str | None, dict[str, float]]:
+        with self.lock:
+            taken = (self.target_deg, self.profile, self.law, self.gains)
+            self.target_deg, self.profile, self.law, self.gains = None, None, None, {}
+        return taken
+
+
+@dataclass
+class Selection:
+    """The operator's current choices (re-sent each second once made)."""
+
+    law_label: str
+    gains: dict[str, float]  # slider values on top of the law's preset
+    profile: str
+    target_deg: float = 0.0
+    law_chosen: bool = False
+    reference_chosen: bool = False
+
+
+def torus(major: float, minor: float, n_major: int = 48, n_minor: int = 12) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices and faces of a torus in the x-y plane (the hand-wheel rim)."""
+    u, v = np.meshgrid(
+        np.linspace(0, 2 * np.pi, n_major, endpoint=False), np.linspace(0, 2 * np.pi, n_minor, endpoint=False)
+    )
+    ring = major + minor * np.cos(v)
+    verts = np.stack([ring * np.cos(u), ring * np.sin(u), minor * np.sin(v)], axis=-1).reshape(-1, 3)
+    faces = []
+    for i in range(n_minor):
+        for j in range(n_major):
+            a, b = i * n_major + j, i * n_major + (j + 1) % n_major
+            c, d = ((i + 1) % n_minor) * n_major + j, ((i + 1) % n_minor) * n_major + (j + 1) % n_major
+            faces += [(a, b, d), (a, d, c)]
+    return verts.astype(np.float32), np.array(faces, dtype=np.uint32)
+
+
+def yaw(angle: float) -> np.ndarray:
+    return np.array([math.cos(angle / 2), 0.0, 0.0, math.sin(angle / 2)])
+
+
+class Scene:
+    """The 3D view: car, wheels (measured and ghost), rack, hand-wheel, moving ground and path."""
+
+    def __init__(self, server: viser.ViserServer, bicycle: Bicycle) -> None:
+        sc = server.scene
+        self.bicycle = bicycle
+        wheelbase = bicycle.params.wheelbase_m
+        sc.configure_default_lights(cast_shadow=False)  # software WebGL: shadows cost most of the frame rate
+        server.initial_camera.position = (-6.5, -5.5, 4.5)
+        server.initial_camera.look_at = (wheelbase / 2, 0.0, 0.6)
+        self.world = sc.add_frame("/world", show_axes=False)
+        self.grid = sc.add_grid("/world/ground", width=80.0, height=80.0, cell_size=2.0, plane_opacity=0.5)
+        self.trail = sc.add_spline_catmull_rom(
+            "/world/path", positions=np.zeros((2, 3)), color=(230, 120, 20), line_width=3.0
+        )
+        self.trail_points: list[tuple[float, float]] = []
+        sc.add_box("/car/body", color=(45, 95, 200), dimensions=(4.2, 1.8, 0.6), position=(wheelbase / 2, 0.0, 0.75))
+        sc.add_box(
+            "/car/cabin", color=(170, 200, 235), dimensions=(2.0, 1.6, 0.55), position=(wheelbase / 2 - 0.3, 0.0, 1.32)
+        )
+        tire = vtf.SO3.from_x_radians(np.pi / 2).wxyz
+        for name, x, y in (("rl", 0.0, 0.85), ("rr", 0.0, -0.85)):
+            sc.add_cylinder(
+                f"/car/{name}/tire", radius=0.36, height=0.26, color=(25, 25, 25), wxyz=tire, position=(x, y, 0.36)
+            )
+        self.front = []
+        self.ghost = []
+        for name, y in (("fl", 0.85), ("fr", -0.85)):
+            frame = sc.add_frame(f"/car/{name}", show_axes=False, position=(wheelbase, y, 0.36))
+            sc.add_cylinder(f"/car/{name}/tire", radius=0.36, height=0.26, color=(25, 25, 25), wxyz=tire)
+            self.front.append(frame)
+            ghost = sc.add_frame(f"/car/{name}_ghost", show_axes=False, position=(wheelbase, y, 0.36))
+            sc.add_cylinder(
+                f"/car/{name}_ghost/tire", radius=0.37, height=0.27, color=(230, 60, 60), opacity=0.35, wxyz=tire
+            )
+            self.ghost.append(ghost)
+        self.rack = sc.add_box(
+            "/car/rack", color=(200, 200, 60), dimensions=(0.08, 1.4, 0.08), position=(wheelbase - 0.25, 0.0, 0.5)
+        )
+        self.handwheel = sc.add_frame("/handwheel", show_axes=False, position=(wheelbase / 2, 0.45, 2.4))
+        verts, faces = torus(0.38, 0.035)
+        sc.add_mesh_simple("/handwheel/rim", verts, faces, color=(30, 30, 30))
+        for k in range(3):
+            spoke = vtf.SO3.from_z_radians(k * 2 * np.pi / 3).wxyz
+            sc.add_box(
+                f"/handwheel/spoke{k}",
+                color=(60, 60, 60),
+                dimensions=(0.38, 0.05, 0.03),
+                wxyz=spoke,
+                position=(0.19 * math.cos(k * 2 * np.pi / 3), 0.19 * math.sin(k * 2 * np.pi / 3), 0.0),
+            )
+        sc.add_box("/handwheel/marker", color=(230, 60, 60), dimensions=(0.06, 0.1, 0.05), position=(0.0, 0.38, 0.02))
+        self._tilt = vtf.SO3.from_y_radians(-np.pi / 2 + 0.45)
+
+    def update(self, measured_rad: float, command_rad: float) -> None:
+        b = self.bicycle
+        delta, delta_cmd = b.road_wheel_angle(measured_rad), b.road_wheel_angle(command_rad)
+        for frame in self.front:
+            frame.wxyz = yaw(delta)
+        for frame in self.ghost:
+            frame.wxyz = yaw(delta_cmd)
+        self.rack.position = (b.params.wheelbase_m - 0.25, 8e-3 * measured_rad * RACK_VISUAL_SCALE, 0.5)
+        self.handwheel.wxyz = (self._tilt @ vtf.SO3.from_z_radians(command_rad)).wxyz
+        # the world under a car fixed at the origin: p_car = R(-psi) (p_world - p)
+        c, s = math.cos(b.heading), math.sin(b.heading)
+        self.world.wxyz = yaw(-b.heading)
+        self.world.position = (-(c * b.x + s * b.y), -(-s * b.x + c * b.y), 0.0)
+        self.grid.position = (round(b.x / 2.0) * 2.0, round(b.y / 2.0) * 2.0, 0.0)
+
+    def add_path_point(self) -> None:
+        points = self.trail_points
+        points.append((self.bicycle.x, self.bicycle.y))
+        if len(points) > TRAIL_POINTS:
+            del points[: len(points) - TRAIL_POINTS]
+        if len(points) >= 2:
+            self.trail.positions = np.array([(x, y, 0.02) for x, y in points])
+
+
+class Console:
+    def __init__(
+        self,
+        server: viser.ViserServer,
+        session: zenoh.Session,
+        keys: Keys,
+        selection: Selection,
+        bicycle: BicycleParams | None = None,
+        rate_hz: float = 30.0,
+    ) -> None:
+        self.server, self.session, self.keys, self.selection = server, session, keys, selection
+        self.rate_hz = rate_hz
+        self.requests = Requests()
+        self.bicycle = Bicycle(bicycle)
+        self.plots_data = RollingPlots(rate_hz=rate_hz)
+        self.scene = Scene(server, self.bicycle)
+        self._syncing = False
+        self._build_gui()
+        self._subscriptions: list[object] = []
+        # 1 kHz streams read at the console's rate: Rust-side depth-1 rings, no Python work per sample
+        self._state_in = session.declare_subscriber(keys.wheel_state, zenoh.handlers.RingChannel(1))
+        self._command_in = session.declare_subscriber(keys.handwheel_command, zenoh.handlers.RingChannel(1))
+        self._status: dict[str, NodeStatus] = {}
+        self._alive: set[str] = set()
+        self._lock = threading.Lock()
+        self._status_sub = session.declare_subscriber(keys.all_status, self._on_status)
+        self._alive_sub = session.liveliness().declare_subscriber(keys.all_alive, self._on_alive, history=True)
+        self._select_pub = session.declare_publisher(keys.controller_select, encoding=zenoh.Encoding.APPLICATION_JSON)
+        self._setting_pub = session.declare_publisher(keys.handwheel_set, encoding=zenoh.Encoding.APPLICATION_JSON)
+        self._seq = 0
+        self._state: WheelState | None = None
+        self._command_rad = 0.0
+
+    # -- GUI (callbacks only record requests) ----------------------------------------------------------------
+
+    def _build_gui(self) -> None:
+        gui = self.server.gui
+        gui.configure_theme(control_layout="fixed", control_width="large", show_share_button=False)
+        req = self.requests
+        with gui.add_folder("Steering"):
+            self.steer = gui.add_slider(
+                "Hand-wheel (deg)", min=-180.0, max=180.0, step=1.0, initial_value=self.selection.target_deg
+            )
+            self.profile = gui.add_dropdown(
+                "Profile", options=PROFILE_CHOICES, initial_value=_profile_choice(self.selection.profile)
+            )
+            self.speed = gui.add_slider("Speed (km/h)", min=0.0, max=120.0, step=1.0, initial_value=req.speed_kmh)
+        self.steer.on_update(lambda _: self._request(target_deg=self.steer.value))
+        self.profile.on_update(lambda _: self._request(profile=self.profile.value))
+        self.speed.on_update(lambda _: self._request(speed_kmh=self.speed.value))
+        with gui.add_folder("Controller"):
+            self.law = gui.add_dropdown("Law", options=tuple(LAW_CHOICES), initial_value=self.selection.law_label)
+            self.gain_sliders: dict[tuple[str, str], viser.GuiSliderHandle] = {}
+            for controller, sliders in GAIN_SLIDERS.items():
+                defaults = default_params(controller)
+                for g in sliders:
+                    handle = gui.add_slider(
+                        g.label,
+                        min=g.low,
+                        max=g.high,
+                        step=g.step,
+                        initial_value=float(getattr(defaults, g.name)),
+                        visible=False,
+                    )
+                    handle.on_update(lambda _, name=g.name, h=handle: self._request(gain=(name, h.value)))
+                    self.gain_sliders[(controller, g.name)] = handle
+        self.law.on_update(lambda _: self._request(law=self.law.value))
+        with gui.add_folder("Status"):
+            self.status = gui.add_markdown("waiting for the nodes")
+        with gui.add_folder("Plots"):
+            x = np.linspace(-self.plots_data.window_s, 0.0, 2)
+            zero = np.zeros_like(x)
+            self.plot_angle = gui.add_uplot(
+                data=(x, zero, zero),
+                scales=RELATIVE_TIME,
+                aspect=2.2,
+                title="angle (deg)",
+                series=(
+                    viser.uplot.Series(label="t (s)"),
+                    viser.uplot.Series(label="command", stroke="red", width=2),
+                    viser.uplot.Series(label="measured", stroke="blue", width=2),
+                ),
+            )
+            self.plot_error = self._single_plot("tracking error (deg)", "error", "purple")
+            self.plot_torque = self._single_plot("torque (Nm)", "torque", "green")
+            self.plot_delay = self._single_plot("loop delay (ms)", "delay", "orange")
+        self._show_gains(*LAW_CHOICES[self.selection.law_label], self.selection.gains)
+
+    def _single_plot(self, title: str, label: str, color: str) -> viser.GuiUplotHandle:
+        x = np.linspace(-self.plots_data.window_s, 0.0, 2)
+        return self.server.gui.add_uplot(
+            data=(x, np.zeros_like(x)),
+            scales=RELATIVE_TIME,
+            aspect=3.0,
+            title=title,
+            series=(viser.uplot.Series(label="t (s)"), viser.uplot.Series(label=label, stroke=color, width=2)),
+        )
+
+    def _request(
+        self,
+        target_deg: float | None = None,
+        profile: str | None = None,
+        law: str | None = None,
+        gain: tuple[str, float] | None = None,
+        speed_kmh: float | None = None,
+    ) -> None:
+        if self._syncing:
+            return
+        with self.requests.lock:
+            if target_deg is not None:
+                self.requests.target_deg = target_deg
+            if profile is not None:
+                self.requests.profile = profile
+            if law is not None:
+                self.requests.law = law
+            if gain is not None:
+                self.requests.gains[gain[0]] = gain[1]
+            if speed_kmh is not None:
+                self.requests.speed_kmh = speed_kmh
+
+    def _show_gains(self, controller: str, preset: str, gains: dict[str, float]) -> None:
+        """Show the active law's sliders at its gains (the loop thread; suppresses the echo)."""
+        values = make_params(controller, resolve_gains(controller, preset, gains))
+        self._syncing = True
+        try:
+            for (owner, name), handle in self.gain_sliders.items():
+                handle.visible = owner == controller
+                if owner == controller:
+                    handle.value = float(getattr(values, name))
+        finally:
+            self._syncing = False
+
+    # -- Zenoh inputs (callbacks store, never block) --------------------------------------------------------
+
+    def _on_status(self, sample: zenoh.Sample) -> None:
+        try:
+            status = NodeStatus.decode(sample.payload.to_bytes())
+        except MessageError:
+            return
+        with self._lock:
+            self._status[status.node] = status
+
+    def _on_alive(self, sample: zenoh.Sample) -> None:
+        node = str(sample.key_expr).rsplit("/", 1)[-1]
+        with self._lock:
+            (self._alive.add if sample.kind == zenoh.SampleKind.PUT else self._alive.discard)(node)
+
+    # -- the loop ----------------------------------------------------------------------------------------------
+
+    def run(self, stop: threading.Event) -> None:
+        period = 1.0 / self.rate_hz
+        next_tick = time.monotonic()
+        last_resend = 0.0
+        tick = 0
+        while not stop.is_set():
+            next_tick += period
+            stop.wait(max(0.0, next_tick - time.monotonic()))
+            now = time.monotonic()
+            self._apply_requests()
+            if now - last_resend >= 1.0:
+                self._resend()
+                last_resend = now
+            self._read_inputs()
+            self.bicycle.step(self.requests.speed_kmh / 3.6, self._state.true_angle_rad if self._state else 0.0, period)
+            with self.server.atomic():
+                self.scene.update(self._state.true_angle_rad if self._state else 0.0, self._command_rad)
+            if self._state is not None:
+                self.plots_data.add(now, self._state, self._command_rad)
+            tick += 1
+            if tick % 3 == 0:
+                self._update_plots()
+            if tick % 6 == 0:
+                self._update_status()
+                self.scene.add_path_point()
+
+    def _read_inputs(self) -> None:
+        for ring, kind in ((self._state_in, WheelState), (self._command_in, HandwheelCommand)):
+            sample = ring.try_recv()
+            if sample is None:
+                continue
+            try:
+                message = kind.decode(sample.payload.to_bytes())
+            except MessageError:
+                continue
+            if isinstance(message, WheelState):
+                self._state = message
+            else:
+                self._command_rad = message.angle_rad
+
+    def _apply_requests(self) -> None:
+        target, profile, law, gains = self.requests.take()
+        sel = self.selection
+        if law is not None:
+            sel.law_label, sel.gains, sel.law_chosen = law, {}, True
+            self._show_gains(*LAW_CHOICES[law], sel.gains)
+            self._publish_selection()
+        if gains:
+            sel.gains.update(gains)
+            sel.law_chosen = True
+            self._publish_selection()
+        if profile is not None:
+            sel.profile, sel.reference_chosen = profile, True
+            if profile == "manual":
+                sel.target_deg = self.steer.value
+            self._publish_setting()
+        if target is not None:
+            sel.target_deg, sel.profile, sel.reference_chosen = target, "manual", True
+            if self.profile.value != "manual":
+                self._syncing = True
+                self.profile.value = "manual"
+                self._syncing = False
+            self._publish_setting()
+
+    def _resend(self) -> None:
+        if self.selection.law_chosen:
+            self._publish_selection()
+        if self.selection.reference_chosen:
+            self._publish_setting()
+
+    def _stamp(self) -> tuple[int, int]:
+        self._seq += 1
+        return self._seq, time.monotonic_ns()
+
+    def _publish_selection(self) -> None:
+        seq, stamp = self._stamp()
+        controller, preset = LAW_CHOICES[self.selection.law_label]
+        message = ControllerSelection(
+            seq=seq, stamp_ns=stamp, controller=controller, preset=preset, gains=dict(self.selection.gains)
+        )
+        self._select_pub.put(message.encode())
+
+    def _publish_setting(self) -> None:
+        seq, stamp = self._stamp()
+        sel = self.selection
+        message = HandwheelSetting(
+            seq=seq, stamp_ns=stamp, profile=sel.profile, target_angle_rad=math.radians(sel.target_deg)
+        )
+        self._setting_pub.put(message.encode())
+
+    def _update_plots(self) -> None:
+        t, series = self.plots_data.window()
+        if len(t) < 2:
+            return
+        self.plot_angle.data = (t, series["command_deg"], series["measured_deg"])
+        self.plot_error.data = (t, series["error_deg"])
+        self.plot_torque.data = (t, series["torque_nm"])
+        self.plot_delay.data = (t, series["delay_ms"])
+
+    def _update_status(self) -> None:
+        with self._lock:
+            status, alive = dict(self._status), set(self._alive)
+        controller, preset = LAW_CHOICES[self.selection.law_label]
+        gains = resolve_gains(controller, preset, self.selection.gains) if controller in ("artdc", "arolc") else {}
+        self.status.content = status_markdown(alive, status, self._state, artdc_bound_ms(gains))
+
+    def close(self) -> None:
+        for entity in (self._state_in, self._command_in, self._status_sub, self._alive_sub):
+            entity.undeclare()  # type: ignore[attr-defined]
+
+
+def _profile_choice(spec: str) -> str:
+    kind = spec.partition(":")[0]
+    return kind if kind in PROFILE_CHOICES else "manual"
+
+
+def run(args: argparse.Namespace, stop: threading.Event) -> int:
+    """``sbw console``: serve the page and run the console loop until stopped."""
+    from handwheel_node.console_model import law_label
+    from sbw.cli import UsageError
+    from sbw.node import node_io
+    from sbw.zenoh_settings import ZenohSettings
+
+    try:
+        selection = Selection(law_label(args.controller, args.preset), {}, args.profile)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    server = viser.ViserServer(host=args.host, port=args.port, verbose=False)
+    try:
+        if server.get_port() != args.port:
+            raise UsageError(f"port {args.port} is busy (viser offered {server.get_port()}): choose another --port")
+        keys = Keys(args.vehicle)
+        with node_io("console", ZenohSettings.from_args(args), keys) as io:
+            console = Console(
+                server,
+                io.session,
+                keys,
+                selection,
+                BicycleParams(steering_ratio=args.steering_ratio),
+                rate_hz=args.rate,
+            )
+            print(f"[console] open http://{args.host}:{server.get_port()}/", file=sys.stderr, flush=True)
+            try:
+                console.run(stop)
+            finally:
+                console.close()
+    finally:
+        server.stop()
+    return 0

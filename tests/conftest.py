@@ -1,0 +1,246 @@
+"""Shared fixtures for the tests that start real Zenoh processes on loopback.
+
+``ports`` gives each test its own free 127.0.0.1 ports (the four node ports
+base..base+3 and a router port), ``vehicle`` its own key prefix, so tests
+cannot talk to each other or to a demo someone runs on the default ports.
+``cluster`` starts ``python -m sbw <node>`` children (stdout and stderr to
+per-node log files) and Zenoh observer sessions, and always stops them: every
+child through ``ProcessGroup.stop()`` (SIGTERM, then SIGKILL), every session
+closed.
+"""
+
+from __future__ import annotations
+
+import os
+import random
+import socket
+import subprocess
+import sys
+import time
+import uuid
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+NODE_NAMES = ("wheel", "controller", "handwheel")
+ENGAGE_TIMEOUT_S = 30.0
+
+_handed_out: set[int] = set()
+
+
+def _port_free(port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
+
+
+def find_free_ports(count: int = 5) -> list[int]:
+    """``count`` consecutive free TCP ports on 127.0.0.1, below Linux's ephemeral range, never reused."""
+    rng = random.Random()  # seeded from the OS: parallel test runs pick different ranges
+    for _ in range(2000):
+        base = rng.randrange(20000, 32000 - count)
+        candidates = list(range(base, base + count))
+        if any(p in _handed_out for p in candidates):
+            continue
+        if all(_port_free(p) for p in candidates):
+            _handed_out.update(candidates)
+            return candidates
+    raise RuntimeError("no free loopback ports found")
+
+
+@pytest.fixture
+def ports():
+    """Ports(base, router) with base..base+3 and the router port free."""
+    from sbw.launcher import Ports
+
+    free = find_free_ports(5)
+    return Ports(free[0], free[4])
+
+
+@pytest.fixture
+def vehicle() -> str:
+    return f"t{os.getpid()}x{uuid.uuid4().hex[:12]}"
+
+
+def child_env() -> dict[str, str]:
+    path = os.environ.get("PYTHONPATH", "")
+    return {**os.environ, "PYTHONUNBUFFERED": "1", "PYTHONPATH": f"{REPO}{os.pathsep}{path}" if path else str(REPO)}
+
+
+def pid_alive(pid: int) -> bool:
+    """True if a process with this pid exists (a reaped child does not)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def wait_port(port: int, timeout_s: float) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+            s.settimeout(0.2)
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                return True
+        time.sleep(0.05)
+    return False
+
+
+class Cluster:
+    """Node processes and observer sessions of one test; ``close()`` stops and closes everything."""
+
+    def __init__(self, ports, vehicle: str, log_dir: Path) -> None:
+        from sbw.keys import Keys
+        from sbw.launcher import ProcessGroup
+
+        self.ports = ports
+        self.vehicle = vehicle
+        self.keys = Keys(vehicle)
+        self.log_dir = log_dir
+        self.group = ProcessGroup()
+        self.children: dict[str, object] = {}  # name -> newest Child of that name
+        self._sessions: list[object] = []
+        self._observers: list[object] = []
+        self._publishers: list[object] = []
+        self._starts = 0
+
+    # -- processes ---------------------------------------------------------------------------------------
+
+    def spawn(self, name: str, command: Sequence[str], where: str = "") -> object:
+        """``python -m sbw <command>``, stdout and stderr to <log_dir>/<name>-<n>.out/.err."""
+        from sbw.launcher import Child
+
+        self._starts += 1
+        stem = self.log_dir / f"{name}-{self._starts}"
+        argv = [sys.executable, "-m", "sbw", *command]
+        with open(f"{stem}.out", "wb") as out, open(f"{stem}.err", "wb") as err:
+            process = subprocess.Popen(
+                argv, stdout=out, stderr=err, stdin=subprocess.DEVNULL, env=child_env(), cwd=REPO
+            )
+        child = Child(name, argv, where, process)
+        child.stderr_path = Path(f"{stem}.err")  # type: ignore[attr-defined]
+        self.group.children.append(child)
+        self.children[name] = child
+        return child
+
+    def node_command(self, name: str, topology: str = "p2p", extra: Sequence[str] = ()) -> list[str]:
+        from sbw.launcher import node_settings
+
+        per_node = {
+            "wheel": ["wheel", "--rt-priority", "50"],
+            "controller": ["controller", "--controller", "adaptive", "--rt-priority", "50"],
+            "handwheel": ["handwheel", "--profile", "sine"],
+        }
+        settings = node_settings(topology, name, self.ports)
+        return [*per_node[name], *extra, "--vehicle", self.vehicle, *settings.as_flags()]
+
+    def start_node(self, name: str, topology: str = "p2p", extra: Sequence[str] = ()) -> object:
+        return self.spawn(name, self.node_command(name, topology, extra))
+
+    def start_router(self) -> object:
+        from sbw.launcher import router_settings
+
+        child = self.spawn("router", ["router", *router_settings(self.ports).as_flags()])
+        if not wait_port(self.ports.router, 20.0):
+            raise AssertionError(f"the router is not listening after 20 s\n{self.logs()}")
+        return child
+
+    def start_loop(self, topology: str = "p2p") -> None:
+        for name in NODE_NAMES:
+            self.start_node(name, topology)
+
+    def stderr(self, name: str) -> str:
+        child = self.children[name]
+        return child.stderr_path.read_text(errors="replace")  # type: ignore[attr-defined]
+
+    def logs(self, tail: int = 2000) -> str:
+        parts = []
+        for child in self.group.children:
+            path = child.stderr_path  # type: ignore[attr-defined]
+            text = path.read_text(errors="replace") if path.exists() else ""
+            parts.append(f"--- {path.name} (exit {child.process.poll()}) ---\n{text[-tail:]}")
+        return "\n".join(parts)
+
+    def assert_running(self) -> None:
+        dead = [c for c in self.children.values() if c.process.poll() is not None]  # type: ignore[attr-defined]
+        assert not dead, f"node(s) exited: {[c.name for c in dead]}\n{self.logs()}"  # type: ignore[attr-defined]
+
+    # -- zenoh sessions ---------------------------------------------------------------------------------
+
+    def session(self, topology: str = "p2p"):
+        from sbw.launcher import observer_settings
+        from sbw.zenoh_io import open_session
+
+        session = open_session(observer_settings(topology, self.ports), "observer")
+        self._sessions.append(session)
+        return session
+
+    def observer(self, topology: str = "p2p", with_commands: bool = False):
+        from sbw.observer import Observer
+
+        observer = Observer(self.session(topology), self.keys, with_commands=with_commands)
+        self._observers.append(observer)
+        return observer
+
+    def publisher(self, session, key: str):
+        from sbw.zenoh_io import control_publisher
+
+        pub = control_publisher(session, key)
+        self._publishers.append(pub)
+        return pub
+
+    # -- waiting ------------------------------------------------------------------------------------------
+
+    def wait_engaged(self, observer, timeout_s: float = ENGAGE_TIMEOUT_S) -> float:
+        """Seconds until the wheel reports 'engaged'; fails (with the logs) if a node dies or on timeout."""
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < timeout_s:
+            state = observer.latest_state()
+            if state is not None and state.watchdog == "engaged":
+                return time.monotonic() - t0
+            self.assert_running()
+            time.sleep(0.05)
+        raise AssertionError(f"the loop did not engage within {timeout_s:.0f} s\n{self.logs()}")
+
+    def wait_status(self, observer, node: str, predicate, timeout_s: float):
+        """The first status of ``node`` satisfying ``predicate`` within the timeout, else None."""
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < timeout_s:
+            status = observer.status(node)
+            if status is not None and predicate(status):
+                return status
+            time.sleep(0.02)
+        return None
+
+    # -- teardown -----------------------------------------------------------------------------------------
+
+    def close(self) -> dict[str, int]:
+        for pub in self._publishers:
+            pub.undeclare()  # type: ignore[attr-defined]
+        self._publishers.clear()
+        for observer in self._observers:
+            observer.close()  # type: ignore[attr-defined]
+        self._observers.clear()
+        for session in self._sessions:
+            session.close()  # type: ignore[attr-defined]
+        self._sessions.clear()
+        return self.group.stop()
+
+
+@pytest.fixture
+def cluster(ports, vehicle, tmp_path) -> Iterator[Cluster]:
+    c = Cluster(ports, vehicle, tmp_path)
+    try:
+        yield c
+    finally:
+        c.close()
+        left = [ch.process.pid for ch in c.group.children if ch.process.poll() is None]
+        assert not left, f"children still running after stop: {left}"

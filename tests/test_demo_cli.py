@@ -1,0 +1,230 @@
+"""``python -m sbw demo``: the whole loop as child processes, its JSON summary, Ctrl-C, bad arguments.
+
+Every run gets free loopback ports and its own vehicle name. Each demo is
+started in a new session (process group), so whatever it leaves behind is
+killed by the test; the tests fail if it leaves anything behind.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+import json
+import math
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+import uuid
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+SUMMARY_KEYS = {
+    "rms_error_deg",
+    "max_error_deg",
+    "rms_torque_nm",
+    "loop_delay_ms",
+    "deadline_miss_ratio",
+    "samples",
+    "controller",
+}
+
+
+def env() -> dict[str, str]:
+    return {**os.environ, "PYTHONUNBUFFERED": "1", "PYTHONPATH": str(REPO)}
+
+
+def pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
+def child_pids(stderr: str) -> dict[str, int]:
+    """The demo's table of children: ``  <name>  pid <N>  <where>``."""
+    return {m.group(1): int(m.group(2)) for m in re.finditer(r"^\s+(\w+)\s+pid (\d+)", stderr, re.MULTILINE)}
+
+
+@functools.cache
+def console_flags(port: int | None = None) -> tuple[str, ...]:
+    """Keep the browser console (if this build's demo starts one) off the default port 8080."""
+    text = subprocess.run(
+        [sys.executable, "-m", "sbw", "demo", "--help"], capture_output=True, text=True, env=env(), timeout=60
+    ).stdout
+    if port is not None and "--console-port" in text:
+        return ("--console-port", str(port))
+    return ("--no-console",) if "--no-console" in text else ()
+
+
+class Demo:
+    """``python -m sbw demo ...`` in its own process group; output in files."""
+
+    def __init__(self, args: list[str], tmp_path: Path) -> None:
+        self.out_path, self.err_path = tmp_path / "demo.out", tmp_path / "demo.err"
+        with open(self.out_path, "wb") as out, open(self.err_path, "wb") as err:
+            self.process = subprocess.Popen(
+                [sys.executable, "-m", "sbw", "demo", *args],
+                stdout=out,
+                stderr=err,
+                stdin=subprocess.DEVNULL,
+                env=env(),
+                cwd=REPO,
+                start_new_session=True,
+            )
+
+    @property
+    def stdout(self) -> str:
+        return self.out_path.read_text(errors="replace")
+
+    @property
+    def stderr(self) -> str:
+        return self.err_path.read_text(errors="replace")
+
+    def wait_for(self, text: str, timeout_s: float) -> bool:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if text in self.stderr:
+                return True
+            if self.process.poll() is not None:
+                return text in self.stderr
+            time.sleep(0.05)
+        return False
+
+    def kill_leftovers(self) -> None:
+        with contextlib.suppress(ProcessLookupError):  # the demo's group: it and the children it started
+            os.killpg(self.process.pid, signal.SIGKILL)
+        if self.process.poll() is None:
+            self.process.wait(5.0)
+
+
+@pytest.fixture
+def demo_runner(tmp_path):
+    demos: list[Demo] = []
+
+    def start(args: list[str]) -> Demo:
+        where = tmp_path / f"run{len(demos)}"
+        where.mkdir()
+        demo = Demo(args, where)
+        demos.append(demo)
+        return demo
+
+    try:
+        yield start
+    finally:
+        for demo in demos:
+            demo.kill_leftovers()
+
+
+def unique_vehicle() -> str:
+    return f"demo{os.getpid()}x{uuid.uuid4().hex[:10]}"
+
+
+def check_summary(demo: Demo) -> dict:
+    lines = demo.stdout.strip().splitlines()
+    assert len(lines) == 1, f"expected one JSON line on stdout, got {len(lines)}:\n{demo.stdout[:2000]}"
+    result = json.loads(lines[0])
+    assert isinstance(result, dict)
+    assert set(result) >= SUMMARY_KEYS, sorted(SUMMARY_KEYS - set(result))
+    for key in ("rms_error_deg", "max_error_deg", "rms_torque_nm", "deadline_miss_ratio"):
+        assert isinstance(result[key], int | float) and math.isfinite(result[key]), (key, result[key])
+    assert set(result["loop_delay_ms"]) >= {"p50", "p99", "max"}
+    delay = result["loop_delay_ms"]
+    assert 0.0 < delay["p50"] <= delay["p99"] <= delay["max"], delay
+    assert 0.0 <= result["deadline_miss_ratio"] <= 1.0
+    assert isinstance(result["samples"], int) and result["samples"] > 100, result["samples"]
+    assert result["controller"] == "adaptive"
+    assert 0.0 <= result["rms_error_deg"] <= result["max_error_deg"]
+    return result
+
+
+def assert_no_children_left(demo: Demo, expected: set[str]) -> None:
+    pids = child_pids(demo.stderr)
+    assert expected <= set(pids), f"children table {pids} lacks {expected - set(pids)}:\n{demo.stderr[-2000:]}"
+    left = {name: pid for name, pid in pids.items() if pid_alive(pid)}
+    assert not left, f"children still running after the demo exited: {left}"
+
+
+@pytest.mark.zenoh
+@pytest.mark.slow
+@pytest.mark.parametrize("topology", ["p2p", "routed"])
+def test_demo_json_summary(topology, ports, demo_runner):
+    args = ["--duration", "5", "--json", "--port-base", str(ports.base), "--vehicle", unique_vehicle()]
+    if topology == "routed":
+        args += ["--topology", "routed", "--router-port", str(ports.router)]
+    demo = demo_runner([*args, *console_flags()])
+    try:
+        code = demo.process.wait(120.0)
+    except subprocess.TimeoutExpired:
+        pytest.fail(f"the demo did not finish within 120 s:\n{demo.stderr[-3000:]}")
+    assert code == 0, f"exit status {code}:\n{demo.stderr[-3000:]}"
+    assert "Traceback" not in demo.stderr, demo.stderr[-3000:]
+    result = check_summary(demo)
+    print(f"\n{topology}: {json.dumps({k: result[k] for k in sorted(SUMMARY_KEYS)})}")
+    if topology == "p2p":
+        assert result["rms_error_deg"] < 1.0, result
+    assert result.get("topology", topology) == topology
+    expected = {"wheel", "controller", "handwheel"} | ({"router"} if topology == "routed" else set())
+    assert_no_children_left(demo, expected)
+
+
+@pytest.mark.zenoh
+def test_demo_stops_everything_on_sigint(ports, demo_runner):
+    console_port = ports.router  # free, and unused by a p2p demo
+    demo = demo_runner(["--port-base", str(ports.base), "--vehicle", unique_vehicle(), *console_flags(console_port)])
+    closed = demo.wait_for("loop closed", 60.0)
+    assert closed, f"the demo did not close the loop within 60 s:\n{demo.stderr[-3000:]}"
+    pids = child_pids(demo.stderr)
+    assert {"wheel", "controller", "handwheel"} <= set(pids), demo.stderr[-2000:]
+    assert all(pid_alive(pid) for pid in pids.values()), pids
+    sent = time.monotonic()
+    demo.process.send_signal(signal.SIGINT)
+    try:
+        code = demo.process.wait(5.0)
+    except subprocess.TimeoutExpired:
+        code = None
+    took = time.monotonic() - sent
+    assert code is not None, f"the demo still runs 5 s after SIGINT:\n{demo.stderr[-3000:]}"
+    print(f"\ndemo stopped {took:.2f} s after SIGINT, exit status {code}")
+    assert code == 0, demo.stderr[-3000:]
+    assert "Traceback" not in demo.stderr, demo.stderr[-3000:]
+    assert "stopped" in demo.stderr
+    left = {name: pid for name, pid in pids.items() if pid_alive(pid)}
+    assert not left, f"children still running after the demo exited: {left}"
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [
+        ["--duration", "-1"],
+        ["--duration", "0"],
+        ["--json"],
+        ["--profile", "bogus"],
+        ["--profile", "sine:x"],
+        ["--controller", "nope"],
+        ["--port-base", "80"],
+        ["--port-base", "70000"],
+        ["--topology", "mesh"],
+    ],
+    ids=" ".join,
+)
+def test_demo_bad_arguments(bad, ports, demo_runner):
+    args = [*bad]
+    if "--port-base" not in bad:
+        args += ["--port-base", str(ports.base)]
+    demo = demo_runner([*args, "--vehicle", unique_vehicle(), *console_flags()])
+    try:
+        code = demo.process.wait(60.0)
+    except subprocess.TimeoutExpired:
+        pytest.fail(f"sbw demo {' '.join(bad)} still runs after 60 s:\n{demo.stderr[-2000:]}")
+    lines = demo.stderr.strip().splitlines()
+    assert code == 2, f"exit status {code}:\n{demo.stderr[-2000:]}"
+    assert len(lines) == 1, demo.stderr
+    assert "error" in lines[0] and "Traceback" not in demo.stderr
+    assert demo.stdout == ""
+    assert not child_pids(demo.stderr), "children started before the arguments were checked"

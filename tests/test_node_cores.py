@@ -1,0 +1,650 @@
+"""The node cores without Zenoh: ``WheelCore``, ``ControllerCore`` and ``HandwheelCore``.
+
+WheelCore: the plant is frozen until the first valid command (plant time
+starts there); commands answering unknown samples, with a mismatched stamp, out
+of order or too old are counted and never touch the actuator; the watchdog
+trips to the safe damping torque -c th' (within the actuator limits) and the
+next valid command re-engages; the loop delay and tracking error reported for
+an applied command are those of the sample it answers.
+
+ControllerCore: no command without a reference; a stale reference is held with
+zero derivatives; duplicate samples are ignored; a wheel restart resets the
+estimator and the law; ``select`` switches the law or leaves it alone on a bad
+selection; a non-finite law output is not sent; bumpless engagement.
+
+HandwheelCore: every profile spec parses (bad ones are one-line ValueErrors);
+switching profile or target is continuous in angle, velocity and acceleration
+and converges to the new profile.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from controller_node.base import ControlLaw
+from controller_node.loop import ControllerCore
+from handwheel_node.profiles import Chirp, Hold, Prefiltered, Sine
+from handwheel_node.source import HandwheelCore, ManualTarget, parse_profile
+from sbw.messages import HandwheelCommand, TorqueCommand, WheelState
+from wheel_node.actuator import Actuator, ActuatorLimits
+from wheel_node.wheel import WheelCore, WheelParams
+
+NS = 1_000_000_000
+MS = 1_000_000
+T0 = 5 * NS  # an arbitrary monotonic clock origin
+
+
+def command_for(state: WheelState, torque: float, reference: float = 0.0, **changes) -> TorqueCommand:
+    fields = {
+        "seq": state.seq,
+        "stamp_ns": state.stamp_ns + 1,
+        "torque_nm": torque,
+        "sample_seq": state.seq,
+        "sample_stamp_ns": state.stamp_ns,
+        "reference_angle_rad": reference,
+        "controller": "test",
+    }
+    fields.update(changes)
+    return TorqueCommand(**fields)
+
+
+class SpyActuator(Actuator):
+    """Records (commanded torque, plant velocity at that moment, delivered torque, dt) of every call."""
+
+    def __init__(self, limits: ActuatorLimits | None = None) -> None:
+        super().__init__(limits)
+        self.plant = None
+        self.calls: list[tuple[float, float, float, float]] = []
+
+    def apply(self, command_nm: float, dt: float) -> float:
+        velocity = self.plant.velocity if self.plant is not None else math.nan
+        out = super().apply(command_nm, dt)
+        self.calls.append((command_nm, velocity, out, dt))
+        return out
+
+
+def spied_wheel(limits: ActuatorLimits | None = None, **params) -> tuple[WheelCore, SpyActuator]:
+    actuator = SpyActuator(limits)
+    core = WheelCore(actuator=actuator, params=WheelParams(**params))
+    actuator.plant = core.plant
+    return core, actuator
+
+
+def engaged_wheel(torque: float = 5.0) -> tuple[WheelCore, WheelState, int]:
+    """A wheel engaged by a command answering its first sample; returns (core, that sample, now)."""
+    core = WheelCore()
+    first = core.sample(T0)
+    assert core.on_command(command_for(first, torque), T0 + MS) is None
+    return core, first, T0 + MS
+
+
+# --- WheelCore ----------------------------------------------------------------------------------------------
+
+
+def test_wheel_is_frozen_while_waiting():
+    core = WheelCore()
+    angle0, velocity0 = core.plant.angle, core.plant.velocity
+    for k in range(200):
+        state = core.sample(T0 + k * MS)
+        assert state.watchdog == "waiting"
+        assert state.plant_time_s == 0.0
+        assert state.true_angle_rad == angle0 and state.true_velocity_rad_s == velocity0
+        assert state.applied_torque_nm == 0.0 and state.applied_sample_seq == 0
+        assert state.seq == k + 1 and state.stamp_ns == T0 + k * MS
+    core.check_watchdog(T0 + 10 * NS)  # no command ever: nothing to time out
+    assert core.state == "waiting" and core.counters.watchdog_trips == 0
+    assert core.plant_time_s == 0.0 and core.plant.angle == angle0
+
+
+def test_wheel_engages_on_the_first_valid_command_and_plant_time_starts_there():
+    core = WheelCore()
+    core.sample(T0)
+    second = core.sample(T0 + 400 * MS)  # 400 ms of waiting do not count as plant time
+    assert core.on_command(command_for(second, 10.0), T0 + 401 * MS) is None
+    assert core.state == "engaged" and core.counters.commands_applied == 1
+    assert core.plant_time_s == 0.0
+    angle0 = core.plant.angle
+    after = core.sample(T0 + 404 * MS)
+    assert after.watchdog == "engaged"
+    assert after.plant_time_s == pytest.approx(3e-3, abs=1e-9)
+    assert after.applied_torque_nm == 10.0 and after.applied_sample_seq == second.seq
+    assert after.true_angle_rad > angle0 and after.true_velocity_rad_s > 0.0
+
+
+def _reject_unknown_seq(core, good, now):
+    return command_for(good, -30.0, sample_seq=good.seq + 1000), now
+
+
+def _reject_bad_stamp(core, good, now):
+    latest = core.sample(now)
+    return command_for(latest, -30.0, sample_stamp_ns=latest.stamp_ns + 1), now + MS
+
+
+def _reject_future_seq(core, good, now):
+    latest = core.sample(now)
+    return command_for(latest, -30.0, sample_seq=latest.seq + 1), now + MS
+
+
+def _reject_repeat(core, good, now):
+    return command_for(good, -30.0), now + MS
+
+
+def _reject_older(core, good, now):
+    # a newer sample was answered (torque 5 again), then a command for the older one arrives
+    newer = core.sample(now)
+    assert core.on_command(command_for(newer, 5.0), now + MS) is None
+    return command_for(good, -30.0), now + 2 * MS
+
+
+def _reject_too_old(core, good, now):
+    latest = core.sample(now)
+    return command_for(latest, -30.0), now + 201 * MS
+
+
+def _reject_forgotten(core, good, now):
+    for k in range(core.params.remembered_samples + 1):
+        core.sample(now + k * 10_000)
+    return command_for(good, -30.0), now + MS
+
+
+REJECTIONS = {
+    "unknown sample seq": (_reject_unknown_seq, "unknown_sample", "rejected_unknown_sample"),
+    "mismatched stamp": (_reject_bad_stamp, "unknown_sample", "rejected_unknown_sample"),
+    "sample not yet published": (_reject_future_seq, "unknown_sample", "rejected_unknown_sample"),
+    "same sample again": (_reject_repeat, "out_of_order", "rejected_out_of_order"),
+    "older sample": (_reject_older, "out_of_order", "rejected_out_of_order"),
+    "too old": (_reject_too_old, "too_old", "rejected_too_old"),
+    "sample no longer remembered": (_reject_forgotten, "unknown_sample", "rejected_unknown_sample"),
+}
+
+
+@pytest.mark.parametrize("case", list(REJECTIONS))
+def test_wheel_rejects_invalid_commands_without_touching_the_actuator(case):
+    make, reason, counter = REJECTIONS[case]
+    core, first, now = engaged_wheel(torque=5.0)
+    bad, at = make(core, first, now + MS)
+    applied_before = core.command
+    counts_before = dict(vars(core.counters))
+    assert core.on_command(bad, at) == reason
+    assert core.command is applied_before
+    counts = vars(core.counters)
+    assert counts[counter] == counts_before[counter] + 1
+    for name in ("rejected_unknown_sample", "rejected_out_of_order", "rejected_too_old", "commands_applied"):
+        if name != counter:
+            assert counts[name] == counts_before[name], name
+    state = core.sample(at + MS)
+    assert state.applied_torque_nm == 5.0  # the command in force, never -30
+    assert state.applied_sample_seq == applied_before.sample_seq
+
+
+def test_wheel_command_age_limit_is_inclusive():
+    core, _, now = engaged_wheel()
+    latest = core.sample(now + MS)
+    assert core.on_command(command_for(latest, 1.0), latest.stamp_ns + 200 * MS) is None
+
+
+def test_watchdog_faults_to_the_safe_damping_torque_and_re_engages():
+    limits = ActuatorLimits.realistic()
+    core, actuator = spied_wheel(limits, watchdog_timeout_s=0.05)
+    c = core.params.safe_damping_nms
+    first = core.sample(T0)
+    assert core.on_command(command_for(first, 12.0), T0 + MS) is None
+    applied_at = T0 + MS
+    for k in range(1, 50):  # 49 ms: the pinion accelerates under 12 Nm
+        core.sample(applied_at + k * MS)
+        core.check_watchdog(applied_at + k * MS)
+    assert core.state == "engaged"
+    core.check_watchdog(applied_at + 50 * MS)  # exactly the timeout: not yet
+    assert core.state == "engaged" and core.counters.watchdog_trips == 0
+    core.check_watchdog(applied_at + 51 * MS)
+    assert core.state == "fault" and core.counters.watchdog_trips == 1
+    assert abs(core.plant.velocity) > 0.5  # moving, so the damping torque is not trivially zero
+
+    actuator.calls.clear()
+    fault_start = applied_at + 51 * MS
+    states = []
+    for k in range(1, 301):
+        states.append(core.sample(fault_start + k * MS))
+        core.check_watchdog(fault_start + k * MS)
+    assert all(s.watchdog == "fault" for s in states)
+    assert core.counters.watchdog_trips == 1  # one trip, not one per check
+    assert states[-1].plant_time_s > states[0].plant_time_s  # the plant keeps running in fault
+    previous = None
+    settled = 0
+    for command, velocity, out, dt in actuator.calls:
+        assert command == -c * velocity  # only the damping torque is ever commanded in fault
+        assert abs(out) <= limits.torque_limit_nm
+        if previous is not None:
+            assert abs(out - previous) <= limits.rate_limit_nm_s * dt + 1e-9
+        previous = out
+        clipped = min(max(command, -limits.torque_limit_nm), limits.torque_limit_nm)
+        settled += out == pytest.approx(clipped, abs=1e-9)
+    assert settled >= len(actuator.calls) - 20  # after the slew from 12 Nm, exactly -c th' (clipped)
+    for s in states[10:]:
+        assert abs(s.applied_torque_nm + c * s.true_velocity_rad_s) < 0.5  # th' moved within the last sub-step
+        assert abs(s.applied_torque_nm - 12.0) > 1.0
+
+    last = states[-1]
+    assert core.on_command(command_for(last, -3.0), last.stamp_ns + MS) is None
+    assert core.state == "engaged" and core.counters.commands_applied == 2
+    after = core.sample(last.stamp_ns + 3 * MS)
+    assert after.watchdog == "engaged" and after.applied_torque_nm == -3.0
+
+
+def test_loop_delay_is_now_minus_the_sample_stamp():
+    core, first, now = engaged_wheel()
+    assert core.take_new_delays() == [(first.seq, 1e-3)]
+    sample = core.sample(now + MS)
+    assert core.on_command(command_for(sample, 2.0), sample.stamp_ns + 3_200_000) is None
+    assert core.command.loop_delay_s == pytest.approx(3.2e-3, abs=1e-12)
+    assert core.take_new_delays() == [(sample.seq, pytest.approx(3.2e-3, abs=1e-12))]
+    assert core.take_new_delays() == []
+    reported = core.sample(sample.stamp_ns + 4 * MS)
+    assert reported.loop_delay_s == pytest.approx(3.2e-3, abs=1e-12)
+    assert reported.applied_sample_seq == sample.seq
+
+
+def test_tracking_error_is_true_angle_of_the_sample_minus_the_reference():
+    core, _, now = engaged_wheel(torque=8.0)
+    sample = core.sample(now + 20 * MS)  # the pinion has moved away from its initial angle
+    assert sample.true_angle_rad != pytest.approx(0.1, abs=1e-4)
+    core.sample(now + 21 * MS)  # a newer sample: the command answers the older one
+    assert core.on_command(command_for(sample, 1.0, reference=0.05), now + 22 * MS) is None
+    reported = core.sample(now + 23 * MS)
+    assert reported.applied_sample_seq == sample.seq
+    assert reported.reference_angle_rad == 0.05
+    assert reported.tracking_error_rad == pytest.approx(sample.true_angle_rad - 0.05, abs=1e-15)
+    assert reported.true_angle_rad != sample.true_angle_rad  # it is the answered sample's angle, not the current
+
+
+# --- ControllerCore ---------------------------------------------------------------------------------------
+
+
+def wheel_state(seq: int, stamp_ns: int, angle: float, watchdog: str = "engaged") -> WheelState:
+    return WheelState(seq=seq, stamp_ns=stamp_ns, measured_angle_rad=angle, true_angle_rad=angle, watchdog=watchdog)
+
+
+def handwheel(angle: float, velocity: float = 0.0, acceleration: float = 0.0, seq: int = 1) -> HandwheelCommand:
+    return HandwheelCommand(
+        seq=seq, stamp_ns=seq, angle_rad=angle, velocity_rad_s=velocity, acceleration_rad_s2=acceleration
+    )
+
+
+def test_controller_sends_nothing_without_a_reference():
+    core = ControllerCore()
+    for k in range(1, 11):
+        assert core.on_state(wheel_state(k, T0 + k * MS, 0.1), T0 + k * MS) is None
+    assert core.counters.no_reference == 10 and core.counters.commands == 0 and core.counters.samples == 10
+
+
+def test_controller_answers_each_sample_with_its_seq_and_stamp():
+    core = ControllerCore()
+    core.on_reference(handwheel(0.2, 1.0, -0.5), T0)
+    state = wheel_state(1, T0 + MS, 0.1)
+    command = core.on_state(state, T0 + MS)
+    assert command is not None and math.isfinite(command.torque_nm)
+    assert command.sample_seq == 1 and command.sample_stamp_ns == state.stamp_ns
+    assert (command.reference_angle_rad, command.reference_velocity_rad_s) == (0.2, 1.0)
+    assert command.reference_acceleration_rad_s2 == -0.5
+    assert command.controller == "adaptive" and command.seq == 1
+    assert command.torque_nm > 0.0  # the wheel is below the reference: push up
+    assert TorqueCommand.decode(command.encode()) == command
+
+
+def test_stale_reference_is_held_with_zero_derivatives():
+    core = ControllerCore()
+    core.on_reference(handwheel(0.3, 1.0, 2.0), T0)
+    fresh = core.on_state(wheel_state(1, T0 + 100 * MS, 0.3), T0 + 250 * MS)  # exactly the timeout: fresh
+    assert fresh.reference_velocity_rad_s == 1.0 and fresh.reference_acceleration_rad_s2 == 2.0
+    assert core.counters.stale_reference == 0
+    stale = core.on_state(wheel_state(2, T0 + 101 * MS, 0.3), T0 + 251 * MS)
+    assert stale is not None
+    assert stale.reference_angle_rad == 0.3
+    assert stale.reference_velocity_rad_s == 0.0 and stale.reference_acceleration_rad_s2 == 0.0
+    assert core.counters.stale_reference == 1
+    core.on_reference(handwheel(0.4, 0.5, 0.0, seq=2), T0 + 300 * MS)
+    again = core.on_state(wheel_state(3, T0 + 301 * MS, 0.3), T0 + 301 * MS)
+    assert (again.reference_angle_rad, again.reference_velocity_rad_s) == (0.4, 0.5)
+    assert core.counters.stale_reference == 1
+
+
+def test_duplicate_and_reordered_samples_are_ignored():
+    core = ControllerCore()
+    core.on_reference(handwheel(0.0), T0)
+    assert core.on_state(wheel_state(5, T0 + 5 * MS, 0.0), T0 + 5 * MS) is not None
+    assert core.on_state(wheel_state(5, T0 + 5 * MS, 0.0), T0 + 6 * MS) is None
+    assert core.on_state(wheel_state(4, T0 + 4 * MS, 0.0), T0 + 6 * MS) is None  # late, older stamp
+    assert core.counters.duplicate_samples == 2 and core.counters.commands == 1
+    assert core.counters.wheel_restarts == 0
+    assert core.on_state(wheel_state(6, T0 + 6 * MS, 0.0), T0 + 7 * MS) is not None
+
+
+def test_wheel_restart_resets_estimator_and_law():
+    core = ControllerCore()
+    now = T0
+    for k in range(1, 301):  # a moving wheel far from the reference: the gains adapt, the KF has a velocity
+        now = T0 + k * MS
+        core.on_reference(handwheel(0.0), now)
+        assert core.on_state(wheel_state(k, now, 0.2 + 0.5 * k * 1e-3), now) is not None
+    assert core.law.gains() != ControllerCore().law.gains()
+    assert abs(core.estimator.velocity) > 0.1
+    restarted = wheel_state(1, now + MS, 0.05)  # seq went back, the stamp is newer
+    core.on_reference(handwheel(0.0), now + MS)
+    command = core.on_state(restarted, now + MS)
+    assert core.counters.wheel_restarts == 1 and core.counters.duplicate_samples == 0
+    assert command is not None and command.sample_seq == 1
+
+    fresh = ControllerCore()
+    fresh.on_reference(handwheel(0.0), now + MS)
+    expected = fresh.on_state(restarted, now + MS)
+    assert command.torque_nm == pytest.approx(expected.torque_nm, abs=1e-12)
+    assert command.estimated_velocity_rad_s == expected.estimated_velocity_rad_s == 0.0
+    assert command.gains == expected.gains
+    # and the samples after the restart are not taken for duplicates of the old run
+    assert core.on_state(wheel_state(2, now + 2 * MS, 0.05), now + 2 * MS) is not None
+
+
+def test_select_switches_the_law_and_rejects_bad_selections():
+    core = ControllerCore()
+    core.on_reference(handwheel(0.1), T0)
+    assert core.on_state(wheel_state(1, T0 + MS, 0.0), T0 + MS).controller == "adaptive"
+    core.select("pid", {"kp": 50.0})
+    assert core.controller_name == "pid" and core.law.params.kp == 50.0
+    assert core.counters.switches == 1
+    assert core.on_state(wheel_state(2, T0 + 2 * MS, 0.0), T0 + 2 * MS).controller == "pid"
+    law = core.law
+    for controller, gains in [
+        ("nope", None),
+        ("adaptive", {"no_such_gain": 1.0}),
+        ("adaptive", {"gamma": -1.0}),
+        ("pid", {"kp": -1.0}),
+    ]:
+        with pytest.raises(ValueError):
+            core.select(controller, gains)
+        assert core.law is law and core.controller_name == "pid"
+        assert core.counters.switches == 1
+    assert core.on_state(wheel_state(3, T0 + 3 * MS, 0.0), T0 + 3 * MS).controller == "pid"
+    core.select("adaptive", {"gamma": 5.0})
+    assert core.controller_name == "adaptive" and core.law.params.gamma == 5.0
+
+
+class ScriptedLaw(ControlLaw):
+    """A law whose output is set by the test (to make it blow up)."""
+
+    name = "scripted"
+
+    def __init__(self) -> None:
+        super().__init__(None)
+        self.torque = 1.0
+        self.surface = 0.0
+        self.gain = 1.0
+        self.resets = 0
+
+    def reset(self) -> None:
+        self.resets += 1
+
+    def _law(self, measurement, reference, dt):
+        return self.torque, self.surface
+
+    def gains(self):
+        return {"g": self.gain}
+
+
+@pytest.mark.parametrize(
+    "field, value",
+    [("torque", math.nan), ("torque", math.inf), ("torque", -math.inf), ("surface", math.nan), ("gain", math.inf)],
+)
+def test_non_finite_law_output_is_not_sent(field, value):
+    core = ControllerCore()
+    law = ScriptedLaw()
+    core.law = law
+    core.on_reference(handwheel(0.1), T0)
+    assert core.on_state(wheel_state(1, T0 + MS, 0.0), T0 + MS).torque_nm == 1.0
+    setattr(law, field, value)
+    assert core.on_state(wheel_state(2, T0 + 2 * MS, 0.0), T0 + 2 * MS) is None
+    assert core.counters.non_finite_outputs == 1 and law.resets == 1 and core.counters.commands == 1
+    setattr(law, field, 2.0)
+    command = core.on_state(wheel_state(3, T0 + 3 * MS, 0.0), T0 + 3 * MS)
+    assert command is not None and command.seq == 2  # no gap in the command sequence
+
+
+def test_bumpless_engagement():
+    """Not engaged: the reference sent is where the wheel is; engaged: it joins the driver's smoothly."""
+    core = ControllerCore()
+    dt = 1e-3
+    waiting, engaged = 600, 4000
+    rows = []  # (t, driver angle, driver velocity, sent angle, sent velocity, sent acceleration)
+    for k in range(1, waiting + engaged + 1):
+        t = k * dt
+        now = T0 + k * MS
+        core.on_reference(handwheel(math.sin(t), math.cos(t), -math.sin(t), seq=k), now)
+        measured = -0.4 - 0.05 * t  # a slowly creeping wheel, far from the driver's angle
+        watchdog = "waiting" if k <= waiting else "engaged"
+        command = core.on_state(wheel_state(k, now, measured, watchdog), now)
+        assert command is not None
+        if k <= waiting:
+            assert command.reference_angle_rad == pytest.approx(core.estimator.angle, abs=1e-12)
+            assert command.reference_velocity_rad_s == pytest.approx(command.estimated_velocity_rad_s, abs=1e-12)
+            assert command.reference_acceleration_rad_s2 == pytest.approx(0.0, abs=1e-12)
+            assert command.reference_angle_rad == pytest.approx(measured, abs=2e-3)
+        rows.append(
+            (
+                t,
+                math.sin(t),
+                math.cos(t),
+                command.reference_angle_rad,
+                command.reference_velocity_rad_s,
+                command.reference_acceleration_rad_s2,
+            )
+        )
+    r = np.array(rows)
+    switch = waiting  # index of the first engaged command
+    angle_step = abs(r[switch, 3] - r[switch, 1])  # the steps a plain switch to the driver's reference makes
+    velocity_step = abs(r[switch, 4] - r[switch, 2])
+    assert angle_step > 0.5 and velocity_step > 0.5
+    # no step in angle or velocity, anywhere, in particular at engagement (1 ms samples)
+    d_angle = np.abs(np.diff(r[switch - 50 :, 3]))
+    d_velocity = np.abs(np.diff(r[switch - 50 :, 4]))
+    assert d_angle.max() < 5e-3, d_angle.max()
+    assert d_velocity.max() < 5e-2, d_velocity.max()
+    assert d_angle.max() < angle_step / 100 and d_velocity.max() < velocity_step / 10
+    # and the sent reference converges to the driver's
+    late = r[switch + 3000 :]
+    assert np.max(np.abs(late[:, 3] - late[:, 1])) < 1e-3
+    assert np.max(np.abs(late[:, 4] - late[:, 2])) < 1e-2
+    # monotone approach: the gap after 1.5 s is a small fraction of the initial one
+    assert abs(r[switch + 1500, 3] - r[switch + 1500, 1]) < 0.05 * angle_step
+
+
+def test_bumpless_alignment_restarts_after_a_fault():
+    core = ControllerCore()
+    now = T0
+    for k in range(1, 3001):
+        now = T0 + k * MS
+        core.on_reference(handwheel(0.0), now)
+        core.on_state(wheel_state(k, now, 0.0), now)
+    # the wheel faults and drifts to 0.3 rad; when it re-engages the reference starts there again
+    for k in range(3001, 3101):
+        now = T0 + k * MS
+        core.on_reference(handwheel(0.0), now)
+        command = core.on_state(wheel_state(k, now, 0.3, "fault"), now)
+    assert command.reference_angle_rad == pytest.approx(core.estimator.angle, abs=1e-12)
+    now += MS
+    core.on_reference(handwheel(0.0), now)
+    first = core.on_state(wheel_state(3101, now, 0.3), now)
+    assert abs(first.reference_angle_rad - command.reference_angle_rad) < 2e-3
+
+
+# --- HandwheelCore ----------------------------------------------------------------------------------------
+
+
+def test_parse_analytic_profiles():
+    assert parse_profile("sine") == Sine(1.0, 1.0)
+    assert parse_profile("sine:0.5") == Sine(0.5, 1.0)
+    assert parse_profile("sine:0.5:2") == Sine(0.5, 2.0)
+    assert parse_profile("chirp") == Chirp(0.5, 0.1, 2.0, 20.0)
+    assert parse_profile("chirp:1") == Chirp(1.0, 0.1, 2.0, 20.0)
+    assert parse_profile("chirp:1:0.2:3:10") == Chirp(1.0, 0.2, 3.0, 10.0)
+    assert parse_profile("hold") == Hold(0.0)
+    assert parse_profile("hold:-0.2") == Hold(-0.2)
+    assert parse_profile("sine:0.5:2").sample(0.3).angle == pytest.approx(0.5 * math.sin(0.6))
+
+
+def _settle(profile, until_s: float, dt: float = 1e-3):
+    ref = profile.sample(0.0)
+    for k in range(1, round(until_s / dt) + 1):
+        ref = profile.sample(k * dt)
+    return ref
+
+
+def test_parse_step_profile():
+    default = parse_profile("step")
+    assert isinstance(default, Prefiltered)
+    assert _settle(default, 1.9).angle == pytest.approx(0.5, abs=1e-3)
+    assert _settle(parse_profile("step"), 3.9).angle == pytest.approx(-0.5, abs=1e-3)
+    assert _settle(parse_profile("step:0.3:4"), 1.9).angle == pytest.approx(0.3, abs=1e-3)
+    assert _settle(parse_profile("step:0.3:6"), 5.9).angle == pytest.approx(-0.3, abs=1e-3)
+
+
+def test_parse_manual_and_trace_profiles(tmp_path):
+    manual = parse_profile("manual:0.3")
+    assert isinstance(manual, ManualTarget) and manual.angle == 0.3
+    assert manual.sample(0.0).angle == 0.3
+    assert parse_profile("manual").angle == 0.0
+    path = tmp_path / "trace.csv"
+    path.write_text("# t, angle\n0, 0\n1, 0.5\n2, 0.5\n")
+    trace = parse_profile(f"trace:{path}")
+    assert isinstance(trace, Prefiltered)
+    assert _settle(trace, 3.0).angle == pytest.approx(0.5, abs=1e-3)
+
+
+BAD_SPECS = [
+    "",
+    "bogus",
+    "Sine",
+    "sine:a",
+    "sine::",
+    "sine:1:2:3",
+    "sine:nan",
+    "sine:inf",
+    "hold:1:2",
+    "manual:1:2",
+    "step:1:0",
+    "step:1:-4",
+    "step:1:2:3",
+    "chirp:1:0.1:2:0",
+    "chirp:1:0.1:2:20:5",
+    "trace:",
+    "trace:/nonexistent/trace.csv",
+]
+
+
+@pytest.mark.parametrize("spec", BAD_SPECS)
+def test_parse_profile_rejects_bad_specs(spec):
+    with pytest.raises(ValueError) as info:
+        parse_profile(spec)
+    message = str(info.value)
+    assert message and "\n" not in message
+
+
+def test_parse_profile_rejects_bad_trace_files(tmp_path):
+    for name, text in [("one_col", "0\n1\n"), ("one_row", "0,1\n"), ("backwards", "0,0\n1,1\n0.5,2\n")]:
+        path = tmp_path / f"{name}.csv"
+        path.write_text(text)
+        with pytest.raises(ValueError) as info:
+            parse_profile(f"trace:{path}")
+        assert "\n" not in str(info.value)
+
+
+FINE, COARSE = 1e-4, 1e-3  # fine sampling around a switch: a continuous signal changes by O(dt) per sample
+RATE_LIMITS = np.array([10.0, 50.0, 2000.0])  # bounds on |th'|, |th''|, |th'''| of every profile used here
+
+
+def run(core: HandwheelCore, t_from: float, t_to: float, dt: float) -> np.ndarray:
+    rows = []
+    for k in range(round((t_to - t_from) / dt)):
+        t = t_from + (k + 1) * dt
+        ref = core.sample(t)
+        rows.append((t, ref.angle, ref.velocity, ref.acceleration))
+    return np.array(rows)
+
+
+def run_around(core: HandwheelCore, t_from: float, t_to: float, fine_s: float = 0.05) -> np.ndarray:
+    """Samples at FINE for the first ``fine_s`` seconds, then at COARSE."""
+    fine = run(core, t_from, t_from + fine_s, FINE)
+    return np.vstack([fine, run(core, t_from + fine_s, t_to, COARSE)])
+
+
+def run_up_to(core: HandwheelCore, t_to: float, fine_s: float = 0.05) -> np.ndarray:
+    """From 0 at COARSE, the last ``fine_s`` seconds at FINE."""
+    return np.vstack([run(core, 0.0, t_to - fine_s, COARSE), run(core, t_to - fine_s, t_to, FINE)])
+
+
+def assert_continuous(rows: np.ndarray, label: str) -> None:
+    """Per-sample changes of angle, velocity, acceleration bounded by (rate bound) x (sample interval)."""
+    dt = np.diff(rows[:, 0])[:, None]
+    changes = np.abs(np.diff(rows[:, 1:], axis=0))
+    worst = np.max(changes / (RATE_LIMITS * dt), axis=0)
+    assert np.all(worst < 1.0), f"{label}: per-sample changes up to {worst} x their smooth-signal bound"
+
+
+SWITCHES = [
+    ("sine:1:2", "hold:0.5"),
+    ("hold:0.5", "sine:0.5:3"),
+    ("sine", "chirp:0.5:0.5:1:5"),
+    ("sine:1:2", "step:0.3:4"),
+    ("chirp", "sine:0.8:2"),
+]
+
+
+@pytest.mark.parametrize("old, new", SWITCHES)
+def test_set_profile_is_continuous_and_converges(old, new):
+    core = HandwheelCore(old)
+    t_switch = 0.25 * math.pi + 1.0  # a moment where the old profile is moving and accelerating
+    before = run_up_to(core, t_switch)
+    last = before[-1]
+    core.set_profile(new, t_switch)
+    assert core.spec == new
+    after = run_around(core, t_switch, t_switch + 5.0)
+    assert_continuous(np.vstack([before, after]), f"{old} -> {new}")
+
+    # the new profile on its own (time from the switch), sampled at the same times
+    reference = parse_profile(new)
+    reference.sample(0.0)
+    expected = np.array(
+        [[r.angle, r.velocity, r.acceleration] for r in (reference.sample(t - t_switch) for t in after[:, 0])]
+    )
+    # without the transition filter the output would jump by this much at the switch
+    jump = np.abs(expected[0] - last[1:])
+    assert np.any(jump > 10 * RATE_LIMITS * FINE), f"{jump}: pick a switch that would be a visible jump"
+    late = after[:, 0] > t_switch + 4.0
+    assert np.max(np.abs(after[late, 1:] - expected[late]), axis=0) == pytest.approx([0, 0, 0], abs=1e-4)
+
+
+def test_set_target_is_continuous_and_converges():
+    core = HandwheelCore("sine:1:2")
+    t1 = 1.3
+    before = run_up_to(core, t1)
+    core.set_target(0.3, t1)
+    first = run_around(core, t1, t1 + 4.0)
+    assert first[-1, 1:] == pytest.approx([0.3, 0.0, 0.0], abs=1e-4)
+    core.set_target(-0.2, t1 + 4.0)  # move the target: pre-filtered, no jump
+    second = run_around(core, t1 + 4.0, t1 + 8.0)
+    assert second[-1, 1:] == pytest.approx([-0.2, 0.0, 0.0], abs=1e-4)
+    assert_continuous(np.vstack([before, first, second]), "sine -> manual 0.3 -> manual -0.2")
+    assert abs(before[-1, 1] - 0.3) > 0.1 and abs(first[-1, 1] + 0.2) > 0.1  # both were real moves
+
+
+def test_bad_set_profile_changes_nothing():
+    core = HandwheelCore("sine")
+    before = run(core, 0.0, 1.0, COARSE)
+    profile, spec = core.profile, core.spec
+    with pytest.raises(ValueError):
+        core.set_profile("bogus", 1.0)
+    assert core.profile is profile and core.spec == spec
+    after = run(core, 1.0, 2.0, COARSE)
+    assert_continuous(np.vstack([before, after]), "after a bad spec")
+    assert after[:, 1] == pytest.approx(np.sin(after[:, 0]), abs=1e-12)
