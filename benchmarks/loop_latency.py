@@ -8,6 +8,10 @@
     ``--duration`` s: the wheel's sample-to-actuation delay (its own clock) and
     its deadline-miss ratio (ticks completing after release + period).
 
+Both run in the same conditions: with ``--rt-priority`` > 0 (the default) the
+nodes hold the CPUs' wake-up latency at 0 (``sbw.runtime.hold_cpu_wakeup_latency``)
+and so does this script, for the floor and the loop alike.
+
 Targets (issue 3): loop p50 <= 1.5 x raw RTT p50 + 0.3 ms; deadline misses < 0.5 %.
 Exit status 0 when both hold. ``--json`` prints one JSON object.
 """
@@ -30,9 +34,10 @@ sys.path.insert(0, str(ROOT))
 
 from sbw.evaluation import engaged, live_run  # noqa: E402
 from sbw.keys import Keys  # noqa: E402
-from sbw.launcher import Ports, ProcessGroup, describe, node_settings, observer_settings  # noqa: E402
+from sbw.launcher import Ports, ProcessGroup, describe, node_settings, observer_settings, wait_for_port  # noqa: E402
 from sbw.messages import WheelState  # noqa: E402
 from sbw.observer import Observer  # noqa: E402
+from sbw.runtime import hold_cpu_wakeup_latency  # noqa: E402
 from sbw.zenoh_io import control_publisher, open_session  # noqa: E402
 from sbw.zenoh_settings import ZenohSettings  # noqa: E402
 
@@ -62,9 +67,19 @@ def free_port_block(count: int) -> int:
     raise RuntimeError("no free port block")
 
 
-def pong(port: int) -> None:
-    """Echo every ping from a blocking main-thread recv() loop (child process: ``loop_latency.py pong PORT``)."""
-    settings = ZenohSettings(mode="peer", listen=(f"tcp/127.0.0.1:{port}",), no_multicast_scouting=True)
+def endpoint_settings(port: int, routed: bool, listen: bool) -> ZenohSettings:
+    """p2p: pong listens, ping connects; routed: both are clients of a router on ``port``."""
+    endpoint = (f"tcp/127.0.0.1:{port}",)
+    if routed:
+        return ZenohSettings(mode="client", connect=endpoint, no_multicast_scouting=True)
+    if listen:
+        return ZenohSettings(mode="peer", listen=endpoint, no_multicast_scouting=True)
+    return ZenohSettings(mode="peer", connect=endpoint, no_multicast_scouting=True)
+
+
+def pong(port: int, routed: bool) -> None:
+    """Echo every ping from a blocking main-thread recv() loop (child: ``loop_latency.py pong PORT p2p|routed``)."""
+    settings = endpoint_settings(port, routed, listen=True)
     with open_session(settings, "pong") as session:
         pub = control_publisher(session, PONG)
         sub = session.declare_subscriber(PING, zenoh.handlers.FifoChannel(1024))
@@ -75,13 +90,22 @@ def pong(port: int) -> None:
             pub.put(payload)
 
 
-def ping_pong(samples: int) -> dict[str, float]:
-    """The floor: put, then block in recv() for the echo; no Python thread handoff on either side."""
+def ping_pong(samples: int, topology: str) -> dict[str, float]:
+    """The floor: put, then block in recv() for the echo; no Python thread handoff on either side.
+
+    Routed, both ends are clients of a router process (``sbw router``), as the nodes are.
+    """
     port = free_port_block(1)
-    child = subprocess.Popen([sys.executable, __file__, "pong", str(port)], stdin=subprocess.DEVNULL)
+    routed = topology == "routed"
+    router = None
+    if routed:
+        router = ProcessGroup()
+        router.start("router", ["router", "-l", f"tcp/127.0.0.1:{port}", "--no-multicast-scouting"], "")
+        if not wait_for_port(port):
+            raise RuntimeError("the router did not listen")
+    child = subprocess.Popen([sys.executable, __file__, "pong", str(port), topology], stdin=subprocess.DEVNULL)
     try:
-        settings = ZenohSettings(mode="peer", connect=(f"tcp/127.0.0.1:{port}",), no_multicast_scouting=True)
-        with open_session(settings, "ping") as session:
+        with open_session(endpoint_settings(port, routed, listen=False), "ping") as session:
             pub = control_publisher(session, PING)
             sub = session.declare_subscriber(PONG, zenoh.handlers.FifoChannel(1024))
             deadline = time.monotonic() + 20
@@ -106,6 +130,8 @@ def ping_pong(samples: int) -> dict[str, float]:
         except subprocess.TimeoutExpired:
             child.kill()
             child.wait()
+        if router is not None:
+            router.stop()
     values = np.array(rtts[200:])
     return {
         "samples": len(values),
@@ -121,11 +147,15 @@ def sbw_loop(duration_s: float, rt_priority: int, topology: str) -> dict[str, ob
     vehicle = f"bench{base}"
     keys = Keys(vehicle)
     group = ProcessGroup()
+    if topology == "routed":
+        rt = ["--rt-priority", str(rt_priority)]
+        group.start("router", ["router", *rt, "-l", f"tcp/127.0.0.1:{ports.router}", "--no-multicast-scouting"], "")
+        if not wait_for_port(ports.router):
+            group.stop()
+            raise RuntimeError("the router did not listen")
     observer_session = open_session(observer_settings(topology, ports), "observer")
     observer = Observer(observer_session, keys)
     try:
-        if topology == "routed":
-            group.start("router", ["router", "-l", f"tcp/127.0.0.1:{ports.router}", "--no-multicast-scouting"], "")
         commands = {
             "wheel": ["wheel", "--rt-priority", str(rt_priority)],
             "controller": ["controller", "--rt-priority", str(rt_priority)],
@@ -184,8 +214,10 @@ def main() -> int:
     parser.add_argument("--rt-priority", type=int, default=50, help="SCHED_FIFO priority of wheel and controller")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
-    log(f"raw zenoh ping-pong, {args.samples} round trips")
-    floor = ping_pong(args.samples)
+    held = None if args.rt_priority <= 0 else hold_cpu_wakeup_latency(0)  # as the real-time nodes do
+    log("CPU wake-up latency " + (f"not held: {held}" if held else "held at 0 for both measurements"))
+    log(f"raw zenoh ping-pong ({args.topology}), {args.samples} round trips")
+    floor = ping_pong(args.samples, args.topology)
     loop = sbw_loop(args.duration, args.rt_priority, args.topology)
     budget_ms = 1.5 * floor["p50_ms"] + 0.3
     checks = {
@@ -224,6 +256,6 @@ def main() -> int:
 
 if __name__ == "__main__":
     if sys.argv[1:2] == ["pong"]:
-        pong(int(sys.argv[2]))
+        pong(int(sys.argv[2]), sys.argv[3] == "routed")
     else:
         sys.exit(main())

@@ -82,6 +82,8 @@ class VelocityEstimator:
         kf.R = np.array([[p.measurement_variance]])
         self._kf = kf
         self.initialised = angle is not None
+        self._cached_dt = -1.0
+        self._cached: tuple[np.ndarray, np.ndarray | None, np.ndarray] = self._discretise(1e-3)
 
     @property
     def angle(self) -> float:
@@ -97,7 +99,9 @@ class VelocityEstimator:
             self.reset(measured_angle)  # start at the first sample instead of a guess
             return self.angle, self.velocity
         if dt > 0.0:
-            f, b, q = self._discretise(dt)
+            if dt != self._cached_dt:  # samples mostly come at one period: rebuild F, B, Q only when dt changes
+                self._cached_dt, self._cached = dt, self._discretise(dt)
+            f, b, q = self._cached
             if b is None:
                 self._kf.predict(F=f, Q=q)  # x = Fx; P = FPF' + Q
             else:

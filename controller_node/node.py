@@ -1,8 +1,9 @@
 """Controller node adapter: ``ControllerCore`` driven by each wheel-state sample over Zenoh.
 
-Event-driven: it sleeps on the wheel-state input; each new sample (the newest,
-latest-value-wins) gives one Kalman update, one law step and one torque
-command. The newest hand-wheel command is the reference; a ControllerSelection
+Event-driven: it sleeps until any input arrives; each new wheel-state sample
+(the newest, latest-value-wins) gives one Kalman update, one law step and one
+torque command. References usually arrive between samples and are decoded
+then, off the sample-to-torque path. The newest hand-wheel command is the reference; a ControllerSelection
 on .../controller/select switches the law and gains at runtime.
 """
 
@@ -28,23 +29,17 @@ def run(args: argparse.Namespace, stop: threading.Event) -> int:
     keys = Keys(args.vehicle)
     with node_io("controller", ZenohSettings.from_args(args), keys) as io:
         torque_pub = control_publisher(io.session, keys.torque_command)
-        _s1, state_in = subscribe_latest(io.session, keys.wheel_state)
-        _s2, reference_in = subscribe_latest(io.session, keys.handwheel_command)
-        _s3, select_in = subscribe_latest(io.session, keys.controller_select)
+        wake = threading.Event()  # any input: a reference arriving between samples is handled off the critical path
+        _s1, state_in = subscribe_latest(io.session, keys.wheel_state, wake)
+        _s2, reference_in = subscribe_latest(io.session, keys.handwheel_command, wake)
+        _s3, select_in = subscribe_latest(io.session, keys.controller_select, wake)
         compute_us = RollingStats()
         status = Cadence(0.1)
         selection_error = ""
         while not stop.is_set():
-            state_in.event.wait(0.05)
+            wake.wait(0.05)
+            wake.clear()
             now = time.monotonic_ns()
-            selection = io.decode(ControllerSelection, select_in.take())
-            if selection is not None:
-                try:
-                    core.select(selection.controller, selection.gains, selection.preset)
-                    selection_error = ""
-                except ValueError as exc:
-                    io.count_rejected(ControllerSelection.SCHEMA)
-                    selection_error = str(exc)
             reference = io.decode(HandwheelCommand, reference_in.take())
             if reference is not None:
                 core.on_reference(reference, now)
@@ -54,8 +49,16 @@ def run(args: argparse.Namespace, stop: threading.Event) -> int:
                 if command is not None:
                     torque_pub.put(command.encode())
                     compute_us.add((time.monotonic_ns() - now) / 1e3)
+            selection = io.decode(ControllerSelection, select_in.take())
+            if selection is not None:
+                try:
+                    core.select(selection.controller, selection.gains, selection.preset)
+                    selection_error = ""
+                except ValueError as exc:
+                    io.count_rejected(ControllerSelection.SCHEMA)
+                    selection_error = str(exc)
             if status.due():
-                p50, p99 = compute_us.percentiles(50, 99)
+                p50, p99, _ = compute_us.summary()
                 io.publish_status(
                     core.controller_name,
                     {

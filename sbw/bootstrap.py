@@ -40,9 +40,9 @@ def ensure_venv() -> None:
     digest = hashlib.sha256((ROOT / "pyproject.toml").read_bytes()).hexdigest()
     if STAMP.exists() and STAMP.read_text() == digest:
         return
-    log("installing the project and its test tools into the venv")
+    log("installing the project, its test tools and benchmark references into the venv")
     pip = [str(venv_bin("python")), "-m", "pip", "--disable-pip-version-check", "-q"]
-    subprocess.run([*pip, "install", "-e", f"{ROOT}[test]"], check=True)
+    subprocess.run([*pip, "install", "-e", f"{ROOT}[test,bench]"], check=True)
     STAMP.write_text(digest)
 
 

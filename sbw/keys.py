@@ -5,7 +5,6 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
-NODES = ("wheel", "controller", "handwheel", "console")
 _VEHICLE = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 
 

@@ -19,22 +19,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Literal
 
-from sbw.zenoh_settings import LOOPBACK, ZenohSettings, loopback_mesh
+from sbw.zenoh_settings import LOOPBACK, Ports, ZenohSettings, loopback_mesh
 
 Topology = Literal["p2p", "routed"]
-NODES = ("wheel", "controller", "handwheel", "console")
-
-
-@dataclass(frozen=True, slots=True)
-class Ports:
-    base: int = 7451
-    router: int = 7447
-
-    def of(self, node: str) -> int:
-        return self.base + NODES.index(node)
-
-    def mesh(self) -> dict[str, int]:
-        return {node: self.of(node) for node in NODES}
 
 
 def node_settings(topology: Topology, node: str, ports: Ports) -> ZenohSettings:

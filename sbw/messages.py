@@ -16,8 +16,9 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Callable
 from dataclasses import MISSING, dataclass, field, fields
-from typing import Any, ClassVar, Literal, TypeVar, get_args, get_origin, get_type_hints
+from typing import Any, ClassVar, Literal, NoReturn, TypeVar, get_args, get_origin, get_type_hints
 
 M = TypeVar("M", bound="Message")
 
@@ -67,17 +68,14 @@ class Message:
         version = body.pop("version", None)
         if isinstance(version, bool) or version != cls.VERSION:  # true == 1 in Python; 1.0 == 1 as in JSON Schema
             raise MessageError(f"{cls.SCHEMA}: unsupported version (this build reads {cls.VERSION})")
-        spec = _field_specs(cls)
-        missing = [name for name, (_, required, _) in spec.items() if required and name not in body]
-        unknown = sorted(set(body) - set(spec))
-        if missing or unknown:
-            raise MessageError(f"{cls.SCHEMA}: missing {missing or '-'}, unknown {unknown or '-'}")
-        values = {
-            name: _check(cls.SCHEMA, name, kind, bounds, body[name])
-            for name, (kind, _, bounds) in spec.items()
-            if name in body
-        }
-        return cls(**values)
+        names, checkers = _decoder(cls)
+        if body.keys() != names:  # the encoder always writes every field: only a foreign sender differs
+            spec = _field_specs(cls)
+            missing = [name for name, (_, required, _) in spec.items() if required and name not in body]
+            unknown = sorted(set(body) - names)
+            if missing or unknown:
+                raise MessageError(f"{cls.SCHEMA}: missing {missing or '-'}, unknown {unknown or '-'}")
+        return cls(**{name: check(body[name]) for name, check in checkers if name in body})
 
     @classmethod
     def json_schema(cls) -> dict[str, Any]:
@@ -220,50 +218,79 @@ def _field_specs(cls: type[Message]) -> dict[str, tuple[Any, bool, tuple[float, 
 _SPEC_CACHE: dict[type, dict[str, tuple[Any, bool, tuple[float, float] | None]]] = {}
 
 
-def _check(schema: str, name: str, kind: Any, bounds: tuple[float, float] | None, value: Any) -> Any:
+Checker = Callable[[Any], Any]
+_DECODERS: dict[type, tuple[frozenset[str], tuple[tuple[str, Checker], ...]]] = {}
+
+
+def _decoder(cls: type[Message]) -> tuple[frozenset[str], tuple[tuple[str, Checker], ...]]:
+    """Field names and one compiled checker per field (built once per message class)."""
+    decoder = _DECODERS.get(cls)
+    if decoder is None:
+        spec = _field_specs(cls)
+        checkers = tuple((name, _checker(cls.SCHEMA, name, kind, bounds)) for name, (kind, _, bounds) in spec.items())
+        decoder = _DECODERS[cls] = (frozenset(spec), checkers)
+    return decoder
+
+
+def _checker(schema: str, name: str, kind: Any, bounds: tuple[float, float] | None) -> Checker:
+    """A function that returns the validated value of one field or raises MessageError."""
     where = f"{schema}.{name}"
+    low, high = bounds if bounds is not None else (-math.inf, math.inf)
+
+    def fail(reason: str) -> NoReturn:
+        raise MessageError(f"{where}: {reason}")
+
     if kind is bool:
-        if not isinstance(value, bool):
-            raise MessageError(f"{where}: expected true/false")
-        return value
+        return lambda v: v if v is True or v is False else fail("expected true/false")
     if kind is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise MessageError(f"{where}: expected an integer")
-        return _in_bounds(where, value, bounds)
+
+        def check_int(v: Any) -> int:
+            if type(v) is not int:  # bool is not an int here
+                fail("expected an integer")
+            if not low <= v <= high:
+                fail(f"{v} outside [{low}, {high}]")
+            return v
+
+        return check_int
     if kind is float:
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise MessageError(f"{where}: expected a number")
-        try:
-            value = float(value)
-        except OverflowError:  # a JSON integer of hundreds of digits
-            raise MessageError(f"{where}: out of range") from None
-        if not math.isfinite(value):
-            raise MessageError(f"{where}: not finite")
-        return _in_bounds(where, value, bounds)
+
+        def check_float(v: Any) -> float:
+            t = type(v)
+            if t is not float and t is not int:
+                fail("expected a number")
+            try:
+                v = float(v)
+            except OverflowError:  # a JSON integer of hundreds of digits
+                fail("out of range")
+            if not low <= v <= high:  # also rejects inf (JSON 1e999) and NaN
+                fail(f"{v} outside [{low}, {high}]" if math.isfinite(v) else "not finite")
+            return v
+
+        return check_float
     if kind is str:
-        if not isinstance(value, str) or len(value) > _MAX_STRING:
-            raise MessageError(f"{where}: expected a string of at most {_MAX_STRING} characters")
-        return value
+        return lambda v: (
+            v
+            if type(v) is str and len(v) <= _MAX_STRING
+            else fail(f"expected a string of at most {_MAX_STRING} characters")
+        )
     if get_origin(kind) is Literal:
-        if value not in get_args(kind):
-            raise MessageError(f"{where}: expected one of {list(get_args(kind))}")
-        return value
+        allowed = get_args(kind)
+        return lambda v: v if type(v) is str and v in allowed else fail(f"expected one of {list(allowed)}")
     if get_origin(kind) is dict:
-        if not isinstance(value, dict) or len(value) > _MAX_MAP_ENTRIES:
-            raise MessageError(f"{where}: expected an object of at most {_MAX_MAP_ENTRIES} numbers")
-        out = {}
-        for key, item in value.items():
-            if len(key) > _MAX_STRING:
-                raise MessageError(f"{where}: key too long")
-            out[key] = _check(schema, f"{name}[{key}]", float, None, item)
-        return out
+        check_item = _checker(schema, f"{name}[]", float, None)
+
+        def check_map(v: Any) -> dict[str, float]:
+            if type(v) is not dict or len(v) > _MAX_MAP_ENTRIES:
+                fail(f"expected an object of at most {_MAX_MAP_ENTRIES} numbers")
+            out = {}
+            for key, item in v.items():
+                if len(key) > _MAX_STRING:
+                    fail("key too long")
+                out[key] = check_item(item)
+            return out
+
+        return check_map
     raise TypeError(f"{where}: unsupported field type {kind!r}")  # a programming error, not bad input
-
-
-def _in_bounds(where: str, value: float, bounds: tuple[float, float] | None) -> Any:
-    if bounds is not None and not bounds[0] <= value <= bounds[1]:
-        raise MessageError(f"{where}: {value} outside [{bounds[0]}, {bounds[1]}]")
-    return value
 
 
 def _schema_of(kind: Any, bounds: tuple[float, float] | None) -> dict[str, Any]:

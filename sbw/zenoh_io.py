@@ -101,13 +101,15 @@ class Latest:
         self.event.set()
 
     def take(self) -> bytes | None:
-        """The newest payload since the last take (None if nothing new)."""
+        """The newest payload since the last take (None if nothing new). Does not clear a shared event."""
         with self._lock:
             payload, self._payload = self._payload, None
-            self.event.clear()
         return payload
 
 
-def subscribe_latest(session: zenoh.Session, key: str) -> tuple[zenoh.Subscriber, Latest]:
-    latest = Latest()
+def subscribe_latest(
+    session: zenoh.Session, key: str, event: threading.Event | None = None
+) -> tuple[zenoh.Subscriber, Latest]:
+    """A depth-1 input; several inputs may share one ``event`` so a loop wakes on any of them."""
+    latest = Latest(event=event) if event is not None else Latest()
     return session.declare_subscriber(key, latest), latest

@@ -13,9 +13,26 @@ from __future__ import annotations
 import argparse
 from dataclasses import dataclass
 
-DEFAULT_PORTS = {"wheel": 7451, "controller": 7452, "handwheel": 7453, "console": 7454}
-ROUTER_PORT = 7447
 LOOPBACK = "127.0.0.1"
+ROUTER_PORT = 7447
+MESH_NODES = ("wheel", "controller", "handwheel", "console")
+
+
+@dataclass(frozen=True, slots=True)
+class Ports:
+    """Loopback ports: the mesh nodes' consecutive from ``base``, and the router's."""
+
+    base: int = 7451
+    router: int = ROUTER_PORT
+
+    def of(self, node: str) -> int:
+        return self.base + MESH_NODES.index(node)
+
+    def mesh(self) -> dict[str, int]:
+        return {node: self.of(node) for node in MESH_NODES}
+
+
+DEFAULT_PORTS = Ports().mesh()
 
 
 def add_zenoh_args(parser: argparse.ArgumentParser) -> None:

@@ -51,6 +51,7 @@ def run(args: argparse.Namespace, stop: threading.Event) -> int:
         while not stop.is_set():
             lateness = rate.wait(wake=torque_in.event)
             now = time.monotonic_ns()
+            torque_in.event.clear()  # before take(): a command arriving now sets it again
             command = io.decode(TorqueCommand, torque_in.take())
             if command is not None:
                 core.on_command(command, now)
@@ -65,19 +66,19 @@ def run(args: argparse.Namespace, stop: threading.Event) -> int:
                 elapsed = time.monotonic() - t_rate
                 measured_rate = (rate.ticks - ticks_at) / elapsed if elapsed > 0 else 0.0
                 t_rate, ticks_at = time.monotonic(), rate.ticks
-                p50, p99 = rate.lateness_ns.percentiles(50, 99)
-                d50, d99 = delays.percentiles(50, 99)
+                p50, p99, late_max = rate.lateness_ns.summary()
+                d50, d99, d_max = delays.summary()
                 io.publish_status(
                     core.state,
                     {
                         "rate_hz": measured_rate,
                         "lateness_p50_us": p50 / 1e3,
                         "lateness_p99_us": p99 / 1e3,
-                        "lateness_max_us": rate.lateness_ns.maximum() / 1e3,
+                        "lateness_max_us": late_max / 1e3,
                         "deadline_miss_ratio": rate.miss_ratio,
                         "loop_delay_p50_ms": d50 * 1e3,
                         "loop_delay_p99_ms": d99 * 1e3,
-                        "loop_delay_max_ms": delays.maximum() * 1e3,
+                        "loop_delay_max_ms": d_max * 1e3,
                         "plant_time_s": core.plant_time_s,
                         "angle_rad": core.plant.angle,
                         "torque_nm": core.actuator.torque,
