@@ -18,13 +18,11 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from benchmarks.loop_latency import free_port_block, log  # noqa: E402
-from sbw.evaluation import engaged, live_run  # noqa: E402
+from sbw.evaluation import wheel_window  # noqa: E402
 from sbw.keys import Keys  # noqa: E402
 from sbw.launcher import Ports, ProcessGroup, describe, node_settings, observer_settings  # noqa: E402
 from sbw.observer import Observer  # noqa: E402
@@ -38,22 +36,9 @@ def window(observer: Observer, duration_s: float) -> dict[str, float]:
     observer.clear()
     time.sleep(duration_s)
     after = observer.status("wheel")
-    run = live_run(engaged(observer.snapshot().states))
-    if before is None or after is None or run.samples == 0:
-        raise RuntimeError("no wheel status or samples in the window")
-
-    def delta(name: str) -> float:
-        return after.counters.get(name, 0.0) - before.counters.get(name, 0.0)
-
-    released = delta("ticks") + delta("skipped_deadlines")
-    delays = run.loop_delay_s * 1e3
-    return {
-        "deadline_miss_ratio": delta("deadline_misses") / released if released else 1.0,
-        "ticks_released": released,
-        "loop_delay_p50_ms": float(np.percentile(delays, 50)),
-        "loop_delay_p99_ms": float(np.percentile(delays, 99)),
-        "rms_error_deg": float(np.sqrt(np.mean(np.degrees(run.tracking_error_rad) ** 2))),
-    }
+    if after is None:
+        raise RuntimeError("no wheel status in the window")
+    return wheel_window(before, after, observer.snapshot().states)
 
 
 def main() -> int:

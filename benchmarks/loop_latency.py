@@ -32,7 +32,7 @@ import zenoh
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from sbw.evaluation import engaged, live_run  # noqa: E402
+from sbw.evaluation import wheel_window  # noqa: E402
 from sbw.keys import Keys  # noqa: E402
 from sbw.launcher import Ports, ProcessGroup, describe, node_settings, observer_settings, wait_for_port  # noqa: E402
 from sbw.messages import WheelState  # noqa: E402
@@ -178,31 +178,18 @@ def sbw_loop(duration_s: float, rt_priority: int, topology: str) -> dict[str, ob
         log(f"measuring the SBW loop for {duration_s:g} s")
         time.sleep(duration_s)
         after = observer.status("wheel")
-        states = engaged(observer.snapshot().states)
+        states = observer.snapshot().states
     finally:
         observer.close()
         observer_session.close()
         group.stop()
-    run = live_run(states)
-    if before is None or after is None or run.samples == 0:
-        raise RuntimeError("no wheel status or no samples")
-
-    def delta(name: str) -> float:
-        return after.counters.get(name, 0.0) - before.counters.get(name, 0.0)
-
-    released = delta("ticks") + delta("skipped_deadlines")
-    delays_ms = run.loop_delay_s * 1e3
+    if before is None or after is None:
+        raise RuntimeError("no wheel status")
     return {
         "topology": topology,
         "duration_s": duration_s,
         "rt_priority": rt_priority,
-        "commands_applied": int(delta("commands_applied")),
-        "ticks_released": int(released),
-        "loop_delay_p50_ms": float(np.percentile(delays_ms, 50)),
-        "loop_delay_p99_ms": float(np.percentile(delays_ms, 99)),
-        "loop_delay_max_ms": float(delays_ms.max()),
-        "deadline_miss_ratio": delta("deadline_misses") / released if released else 1.0,
-        "rms_error_deg": float(np.sqrt(np.mean(np.degrees(run.tracking_error_rad) ** 2))),
+        **wheel_window(before, after, states),
     }
 
 

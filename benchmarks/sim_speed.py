@@ -7,16 +7,13 @@ What it measures, side by side in one run (timings are the best of ``--repeats``
       (``SbwPlant`` defaults), exact state feedback, controller ZOH at 1 ms,
       plant RK4 in 4 sub-steps, ``--duration`` s (default 20). Reported as
       controller ticks per wall second and wall time.
-  (b) The same sampled-data loop with only the integrator changed: per 1 ms
-      tick the real ``AdaptiveController`` computes the torque (its gains
-      advance by forward Euler inside ``step``, as in (a)), the torque is held
-      and the plant is advanced by one ``scipy.integrate.solve_ivp`` call
-      (RK45, rtol=1e-8, atol=1e-10) from the current state, with the plant's
-      own ``acceleration(t, v, tau)`` as the right-hand side. The rest of each
-      tick (delay lines, reference, measurement, actuator, recording,
-      divergence check) mirrors ``simulate``, so both sides do the same work
-      per tick. Run over ``--scipy-duration`` s (default 2) to keep the
-      benchmark short; compared in ticks per wall second.
+  (b) The same ``simulate`` loop with only the integrator changed: its plant
+      (``SolveIvpPlant``) advances each 1 ms tick by one
+      ``scipy.integrate.solve_ivp`` call (RK45, rtol=1e-8, atol=1e-10) from the
+      current state, with the plant's own ``acceleration(t, v, tau)`` as the
+      right-hand side; everything else in the tick is the very same code.
+      Run over ``--scipy-duration`` s (default 2) to keep the benchmark short;
+      compared in ticks per wall second.
   (c) The same closed loop written the way a python-control user writes it:
       ``control.nlsys`` for the plant (states th, th'; input tau; right-hand
       side ``SbwPlant().acceleration``, the same code as (a) and (b)) and for
@@ -70,10 +67,8 @@ from scipy.integrate import solve_ivp
 from controller_node.adaptive import AdaptiveController, AdaptiveParams
 from controller_node.base import sat
 from handwheel_node.profiles import Sine
-from sbw.signals import Measurement
 from sim.closed_loop import ClosedLoop, SimConfig, simulate
 from sim.metrics import TrackingMetrics, tracking_metrics
-from sim.network import DelayLine
 from wheel_node.plant import SbwPlant
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
@@ -109,62 +104,36 @@ def run_ours(duration_s: float) -> tuple[TrackingMetrics, int, float, bool]:
     return result.metrics(), len(result.time), wall, result.diverged_at_s is not None
 
 
-def run_scipy(duration_s: float) -> tuple[TrackingMetrics, int, float, bool, int]:
-    """The same loop with the plant advanced by one solve_ivp call per tick: (..., total RHS evaluations)."""
-    loop = build_loop()
-    config = SimConfig(duration_s, CONTROLLER_PERIOD_S, PLANT_SUBSTEPS)
-    plant, controller, reference, actuator = loop.plant, loop.controller, loop.reference, loop.actuator
-    for part in (plant, controller, reference, actuator):
-        part.reset()
-    sensor_line: DelayLine[tuple[float, float]] = DelayLine(loop.sensor_delay)
-    command_line: DelayLine[tuple[float, float]] = DelayLine(loop.command_delay)
-    n, ts = config.ticks, config.controller_period_s
-    angle, ref_angle, torque_applied = np.empty(n), np.empty(n), np.empty(n)
-    velocity, ref_velocity, torque_command, surface = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
-    gains: dict[str, np.ndarray] = {}
-    acceleration = plant.acceleration
-    y = np.array([plant.angle, plant.velocity])
-    last_command = 0.0
-    nfev = 0
-    diverged = False
+class SolveIvpPlant(SbwPlant):
+    """The thesis plant advanced by one ``solve_ivp`` call per step (same ``acceleration``, another integrator)."""
 
-    start = time.perf_counter()
-    for k in range(n):
-        t = k * ts
-        sensor_line.send(t, (float(y[0]), float(y[1])))
-        sample = sensor_line.receive(t)
-        ref = reference.sample(t)
-        assert sample is not None  # no delay: the sample of this tick has arrived
-        out = controller.step(Measurement(*sample.value), ref, ts)
-        last_command = out.torque
-        command_line.send(t, (out.torque, sample.sent_at))
-        for name, value in out.diagnostics.gains.items():
-            if name not in gains:
-                gains[name] = np.full(n, np.nan)
-            gains[name][k] = value
-        surface[k] = out.diagnostics.surface
-        angle[k], velocity[k] = y
-        ref_angle[k], ref_velocity[k] = ref.angle, ref.velocity
-        torque_command[k] = last_command
-        delivered = command_line.receive(t)
-        tau = actuator.apply(0.0 if delivered is None else delivered.value[0], ts)
-        torque_applied[k] = tau
+    def __init__(self) -> None:
+        super().__init__()
+        self.nfev = 0
+
+    def step(self, t: float, torque: float, dt: float) -> None:
+        acceleration = self.acceleration
         sol = solve_ivp(
-            lambda t_, y_, tau=tau: (y_[1], acceleration(t_, y_[1], tau)),
-            (t, t + ts),
-            y,
+            lambda t_, y_: (y_[1], acceleration(t_, y_[1], torque)),
+            (t, t + dt),
+            (self.angle, self.velocity),
             method="RK45",
             rtol=RTOL,
             atol=ATOL,
         )
-        nfev += sol.nfev
-        y = sol.y[:, -1]
-        if not sol.success or not abs(y[1]) < config.divergence_velocity_rad_s:
-            diverged = True
-            n = k + 1
-            break
+        self.nfev += sol.nfev
+        self.angle, self.velocity = (float(v) for v in sol.y[:, -1])
+
+
+def run_scipy(duration_s: float) -> tuple[TrackingMetrics, int, float, bool, int]:
+    """The very same ``simulate`` loop, its plant stepped by solve_ivp once per tick: (..., RHS evaluations)."""
+    loop = build_loop()
+    loop.plant = SolveIvpPlant()
+    config = SimConfig(duration_s, CONTROLLER_PERIOD_S, plant_substeps=1)  # one solve_ivp call covers the tick
+    start = time.perf_counter()
+    result = simulate(loop, config)
     wall = time.perf_counter() - start
-    return tracking_metrics(angle[:n], ref_angle[:n], torque_applied[:n]), n, wall, diverged, nfev
+    return result.metrics(), len(result.time), wall, result.diverged_at_s is not None, loop.plant.nfev
 
 
 def run_cli() -> tuple[float, dict[str, Any] | None, str]:

@@ -111,10 +111,8 @@ class Scene:
         server.initial_camera.position = (-6.5, -5.5, 4.5)
         server.initial_camera.look_at = (wheelbase / 2, 0.0, 0.6)
         self.world = sc.add_frame("/world", show_axes=False)
-        self.grid = sc.add_grid("/world/ground", width=80.0, height=80.0, cell_size=2.0, plane_opacity=0.5)
-        self.trail = sc.add_spline_catmull_rom(
-            "/world/path", positions=np.zeros((2, 3)), color=(230, 120, 20), line_width=3.0
-        )
+        self.grid = sc.add_grid("/world/ground", width=80.0, height=80.0, cell_size=2.0, plane_opacity=0.0)
+        self._scene = sc
         self.trail_points: list[tuple[float, float]] = []
         sc.add_box("/car/body", color=(45, 95, 200), dimensions=(4.2, 1.8, 0.6), position=(wheelbase / 2, 0.0, 0.75))
         sc.add_box(
@@ -174,8 +172,14 @@ class Scene:
         points.append((self.bicycle.x, self.bicycle.y))
         if len(points) > TRAIL_POINTS:
             del points[: len(points) - TRAIL_POINTS]
-        if len(points) >= 2:
-            self.trail.positions = np.array([(x, y, 0.02) for x, y in points])
+        if len(points) >= 2:  # re-added under the same name: viser replaces the node
+            positions = np.array([(x, y, 0.03) for x, y in points])
+            self._scene.add_line_segments(
+                "/world/path",
+                points=np.stack([positions[:-1], positions[1:]], axis=1),
+                colors=(230, 120, 20),
+                thickness=0.15,
+            )
 
 
 class Console:

@@ -145,7 +145,7 @@ def _supervise(args: argparse.Namespace, observer: Any, group: Any, stop: thread
 
 
 def _measure(args: argparse.Namespace, observer: Any, stop: threading.Event) -> dict[str, Any]:
-    from sbw.evaluation import engaged, live_run
+    from sbw.evaluation import deadline_miss_ratio, engaged, live_run
 
     before = observer.status("wheel")
     observer.clear()
@@ -154,7 +154,7 @@ def _measure(args: argparse.Namespace, observer: Any, stop: threading.Event) -> 
     snap = observer.snapshot()
     controller = snap.status["controller"].state if "controller" in snap.status else args.controller
     result: dict[str, Any] = live_run(engaged(snap.states)).summary(controller)
-    result["deadline_miss_ratio"] = _miss_ratio(before, after)
+    result["deadline_miss_ratio"] = None if after is None else deadline_miss_ratio(before, after)
     result["topology"] = args.topology
     result["duration_s"] = args.duration
     result["profile"] = args.profile
@@ -164,17 +164,6 @@ def _measure(args: argparse.Namespace, observer: Any, stop: threading.Event) -> 
     }
     result["interrupted"] = stop.is_set()
     return result
-
-
-def _miss_ratio(before: Any, after: Any) -> float | None:
-    """Deadline misses over ticks between two wheel status messages (the measurement window)."""
-    if after is None:
-        return None
-    ticks = after.counters.get("ticks", 0.0) - (before.counters.get("ticks", 0.0) if before else 0.0)
-    misses = after.counters.get("deadline_misses", 0.0) - (
-        before.counters.get("deadline_misses", 0.0) if before else 0.0
-    )
-    return misses / ticks if ticks > 0 else None
 
 
 def _live(observer: Any, group: Any, stop: threading.Event) -> None:

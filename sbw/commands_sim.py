@@ -206,9 +206,7 @@ def _ch2_text(p: dict[str, Any]) -> str:
             f"  T={row['duration_s']:>5.0f} s  {row['label']:<24} "
             f"{row['rms_error_deg']:8.3f} deg {row['rms_torque_nm']:8.3f} Nm{_diverged(row)}"
         )
-    lines += ["", "assumptions:"] + [f"  {k}: {v}" for k, v in p["assumptions"].items()]
-    lines += [f"figure: {f}" for f in p.get("figures", [])]
-    return "\n".join(lines)
+    return "\n".join(lines + _footer(p))
 
 
 def _ch3_text(p: dict[str, Any]) -> str:
@@ -228,9 +226,13 @@ def _ch3_text(p: dict[str, Any]) -> str:
             f"  {variant:<11} Omega={b['omega']:<5g} ARTDC {b['artdc_max_delay_s'] * 1e3:9.4f} ms  "
             f"AROLC {b['arolc_max_delay_s'] * 1e3:9.4f} ms  met {b['max_delay_in_run_s'] * 1e3:.3f} ms"
         )
-    lines += ["", "assumptions:"] + [f"  {k}: {v}" for k, v in p["assumptions"].items()]
-    lines += [f"figure: {f}" for f in p.get("figures", [])]
-    return "\n".join(lines)
+    return "\n".join(lines + _footer(p))
+
+
+def _footer(p: dict[str, Any]) -> list[str]:
+    """The assumptions a thesis experiment ran under, and the figures it wrote."""
+    lines = ["", "assumptions:"] + [f"  {k}: {v}" for k, v in p["assumptions"].items()]
+    return lines + [f"figure: {f}" for f in p.get("figures", [])]
 
 
 def _run_text(p: dict[str, Any]) -> str:

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sbw.messages import TorqueCommand, WheelState
+from sbw.messages import NodeStatus, TorqueCommand, WheelState
 
 
 @dataclass(frozen=True)
@@ -46,6 +46,35 @@ class LiveRun:
             "samples": self.samples,
             "controller": controller,
         }
+
+
+def counter_delta(before: NodeStatus | None, after: NodeStatus, name: str) -> float:
+    """How much a node's counter grew between two of its status messages (from 0 without ``before``)."""
+    return after.counters.get(name, 0.0) - (before.counters.get(name, 0.0) if before else 0.0)
+
+
+def deadline_miss_ratio(before: NodeStatus | None, after: NodeStatus) -> float | None:
+    """The wheel's missed deadlines over its released ticks (skipped ones included) between two statuses."""
+    released = counter_delta(before, after, "ticks") + counter_delta(before, after, "skipped_deadlines")
+    return counter_delta(before, after, "deadline_misses") / released if released > 0 else None
+
+
+def wheel_window(before: NodeStatus | None, after: NodeStatus, states: Sequence[WheelState]) -> dict[str, float]:
+    """Timing and tracking of the loop over a window: the wheel's counters and the engaged samples in it."""
+    run = live_run(engaged(states))
+    if run.samples == 0:
+        raise ValueError("no engaged samples with an applied command in the window")
+    delays_ms = run.loop_delay_s * 1e3
+    p50, p99 = np.percentile(delays_ms, [50, 99])
+    return {
+        "deadline_miss_ratio": deadline_miss_ratio(before, after) or 0.0,
+        "ticks_released": counter_delta(before, after, "ticks") + counter_delta(before, after, "skipped_deadlines"),
+        "commands_applied": counter_delta(before, after, "commands_applied"),
+        "loop_delay_p50_ms": float(p50),
+        "loop_delay_p99_ms": float(p99),
+        "loop_delay_max_ms": float(delays_ms.max()),
+        "rms_error_deg": float(np.sqrt(np.mean(np.degrees(run.tracking_error_rad) ** 2))),
+    }
 
 
 def engaged(states: Iterable[WheelState], start_s: float = 0.0, end_s: float = float("inf")) -> list[WheelState]:

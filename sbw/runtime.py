@@ -210,5 +210,3 @@ class RateKeeper:
         """Missed deadlines over released ticks (skipped releases count as both)."""
         released = self.ticks + self.skipped
         return self.misses / released if released else 0.0
-
-

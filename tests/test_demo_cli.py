@@ -22,6 +22,8 @@ from pathlib import Path
 
 import pytest
 
+from tests.conftest import child_env, pid_alive
+
 REPO = Path(__file__).resolve().parents[1]
 SUMMARY_KEYS = {
     "rms_error_deg",
@@ -34,18 +36,6 @@ SUMMARY_KEYS = {
 }
 
 
-def env() -> dict[str, str]:
-    return {**os.environ, "PYTHONUNBUFFERED": "1", "PYTHONPATH": str(REPO)}
-
-
-def pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    return True
-
-
 def child_pids(stderr: str) -> dict[str, int]:
     """The demo's table of children: ``  <name>  pid <N>  <where>``."""
     return {m.group(1): int(m.group(2)) for m in re.finditer(r"^\s+(\w+)\s+pid (\d+)", stderr, re.MULTILINE)}
@@ -55,7 +45,7 @@ def child_pids(stderr: str) -> dict[str, int]:
 def console_flags(port: int | None = None) -> tuple[str, ...]:
     """Keep the browser console (if this build's demo starts one) off the default port 8080."""
     text = subprocess.run(
-        [sys.executable, "-m", "sbw", "demo", "--help"], capture_output=True, text=True, env=env(), timeout=60
+        [sys.executable, "-m", "sbw", "demo", "--help"], capture_output=True, text=True, env=child_env(), timeout=60
     ).stdout
     if port is not None and "--console-port" in text:
         return ("--console-port", str(port))
@@ -73,7 +63,7 @@ class Demo:
                 stdout=out,
                 stderr=err,
                 stdin=subprocess.DEVNULL,
-                env=env(),
+                env=child_env(),
                 cwd=REPO,
                 start_new_session=True,
             )

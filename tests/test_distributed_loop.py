@@ -23,18 +23,11 @@ import pytest
 from sbw.evaluation import engaged, live_run, replay_inputs
 from sbw.messages import TorqueCommand
 from sim.replay import ReplaySetup, replay
+from tests.conftest import pid_alive
 
 NODES = ("wheel", "controller", "handwheel")
 SAFE_DAMPING_NMS = 5.0  # wheel_node.wheel.WheelParams.safe_damping_nms, the node's default
 TORQUE_LIMIT_NM = 40.0  # ActuatorLimits.realistic(), the wheel node's default
-
-
-def pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    return True
 
 
 def record(observer, seconds: float):
