@@ -31,7 +31,6 @@ Run: ``cd /work/main && PYTHONPATH=. python benchmarks/kf_velocity.py [--json]``
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from dataclasses import replace
 from typing import Any
@@ -41,6 +40,7 @@ import numpy as np
 from controller_node.adaptive import AdaptiveController, AdaptiveParams
 from controller_node.estimator import EstimatorParams, VelocityEstimator, finite_difference_velocity
 from handwheel_node.profiles import Sine
+from sbw.cli import emit
 from sim.closed_loop import ClosedLoop, SimConfig, SimResult, simulate
 from wheel_node.plant import SbwPlant
 from wheel_node.sensor import Encoder, EncoderParams
@@ -205,11 +205,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.skip < 0 or args.skip >= round(args.duration / CONTROLLER_PERIOD_S):
         parser.error("--skip must be >= 0 and shorter than the run")
     result = measure(args)
-    if args.json:
-        json.dump(result, sys.stdout)
-        sys.stdout.write("\n")
-    else:
-        sys.stdout.write(text(result) + "\n")
+    emit(result, args.json, text)
     return 0 if result["passed"] else 1
 
 

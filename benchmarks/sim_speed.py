@@ -67,6 +67,7 @@ from scipy.integrate import solve_ivp
 from controller_node.adaptive import AdaptiveController, AdaptiveParams
 from controller_node.base import sat
 from handwheel_node.profiles import Sine
+from sbw.cli import emit
 from sim.closed_loop import ClosedLoop, SimConfig, simulate
 from sim.metrics import TrackingMetrics, tracking_metrics
 from wheel_node.plant import SbwPlant
@@ -435,11 +436,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.control_rtol <= 0.0 or args.control_atol <= 0.0:
         parser.error("--control-rtol and --control-atol must be positive")
     result = measure(args)
-    if args.json:
-        json.dump(result, sys.stdout)
-        sys.stdout.write("\n")
-    else:
-        sys.stdout.write(text(result) + "\n")
+    emit(result, args.json, text)
     return 0 if result["passed"] else 1
 
 

@@ -109,6 +109,13 @@ def step(amplitude: float = 0.5, at_s: float = 1.0, prefilter: PrefilterParams |
     return Prefiltered(lambda t: amplitude if t >= at_s else 0.0, prefilter)
 
 
+def square_wave(amplitude: float = 0.5, period_s: float = 4.0, prefilter: PrefilterParams | None = None) -> Prefiltered:
+    """Steps between +A and -A every half period, pre-filtered (the hand-wheel node's ``step`` profile)."""
+    if period_s <= 0.0:
+        raise ValueError(f"the period must be positive, got {period_s}")
+    return Prefiltered(lambda t: amplitude if math.fmod(t, period_s) < 0.5 * period_s else -amplitude, prefilter)
+
+
 def load_trace(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     """Two-column CSV (t in s, angle in rad; '#' comments) with increasing times."""
     try:

@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 
 from handwheel_node.prefilter import PrefilterParams, ReferencePrefilter
-from handwheel_node.profiles import Chirp, Hold, Prefiltered, ReferenceProfile, Sine, trace
+from handwheel_node.profiles import Chirp, Hold, Prefiltered, ReferenceProfile, Sine, square_wave, trace
 from sbw.signals import Reference
 
 
@@ -53,9 +53,10 @@ def parse_profile(spec: str) -> ReferenceProfile:
         return Hold(*args)
     if kind == "step":
         amplitude, period = (args + [0.5, 4.0][len(args) :])[:2]
-        if period <= 0.0:
-            raise ValueError(f"bad profile {spec!r}: the period must be positive")
-        return Prefiltered(lambda t: amplitude if math.fmod(t, period) < 0.5 * period else -amplitude)
+        try:
+            return square_wave(amplitude, period)
+        except ValueError as exc:
+            raise ValueError(f"bad profile {spec!r}: {exc}") from None
     return ManualTarget(args[0] if args else 0.0)
 
 

@@ -164,13 +164,6 @@ class RateKeeper:
         self._next_ns = time.monotonic_ns() + self._period_ns
         self._release_ns = self._next_ns
 
-    @property
-    def deadline_ns(self) -> int:
-        return self._next_ns
-
-    def restart(self) -> None:
-        self._next_ns = time.monotonic_ns() + self._period_ns
-
     def wait(self, wake: threading.Event | None = None) -> int | None:
         spin_ns = round(self.spin_s * NS)
         while True:

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import threading
-import time
 from dataclasses import dataclass, field
 
 import zenoh
@@ -85,15 +84,12 @@ class Latest:
     event: threading.Event = field(default_factory=threading.Event)
     received: int = 0
     overwritten: int = 0
-    arrival_ns: int = 0  # time.monotonic_ns() when the newest payload arrived
     _payload: bytes | None = None
     _lock: threading.Lock = field(default_factory=threading.Lock)
 
     def __call__(self, sample: zenoh.Sample) -> None:
         payload = sample.payload.to_bytes()
-        arrival = time.monotonic_ns()
         with self._lock:
-            self.arrival_ns = arrival
             if self._payload is not None:
                 self.overwritten += 1
             self._payload = payload

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -26,7 +25,3 @@ def tracking_metrics(angle: np.ndarray, reference: np.ndarray, torque: np.ndarra
         rms_torque_nm=float(np.sqrt(np.mean(np.square(torque)))),
         max_error_deg=float(np.max(np.abs(error_deg))),
     )
-
-
-def is_finite_run(*arrays: np.ndarray) -> bool:
-    return all(bool(np.all(np.isfinite(a))) for a in arrays) and not any(math.isnan(float(a.sum())) for a in arrays)
