@@ -14,7 +14,7 @@ import threading
 import time
 
 from controller_node.loop import ControllerCore, ControllerLoopParams
-from sbw.commands_sim import parse_gains
+from sbw.commands_nodes import parse_gains
 from sbw.keys import Keys
 from sbw.messages import ControllerSelection, HandwheelCommand, WheelState
 from sbw.node import node_io

@@ -58,7 +58,7 @@ def node_commands(args: argparse.Namespace) -> dict[str, list[str]]:
 def run_demo(args: argparse.Namespace) -> int:
     from controller_node.registry import make_params, resolve_gains
     from handwheel_node.source import parse_profile
-    from sbw.commands_sim import parse_gains
+    from sbw.commands_nodes import parse_gains
     from sbw.keys import Keys
     from sbw.launcher import (
         Ports,

@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 from sbw.zenoh_settings import LOOPBACK, ROUTER_PORT, ZenohSettings, add_zenoh_args
 
@@ -22,6 +22,19 @@ PROFILE_HELP = (
 def add_gain_arg(p: argparse.ArgumentParser) -> None:
     p.add_argument("--preset", default="", help="a named gain set of the law (artdc, arolc: tuned)")
     p.add_argument("--gain", action="append", default=[], metavar="NAME=VALUE", help="override a gain of the law")
+
+
+def parse_gains(items: Sequence[str]) -> dict[str, str]:
+    """The ``--gain NAME=VALUE`` items as a dict; the registry coerces each value to its field's type."""
+    from sbw.cli import UsageError
+
+    gains: dict[str, str] = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep or not name or not value:
+            raise UsageError(f"--gain takes NAME=VALUE, got {item!r}")
+        gains[name.strip()] = value.strip()
+    return gains
 
 
 def add_rt_priority_arg(p: argparse.ArgumentParser, default: int = 0) -> None:

@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from sbw.cli import UsageError, emit
+from sbw.commands_nodes import parse_gains
 from sbw.progress import ProgressBar
 
 CH2_NOTES = {
@@ -63,16 +64,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the encoder noise and jitter")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(handler=run_single)
-
-
-def parse_gains(items: Sequence[str]) -> dict[str, str]:
-    gains: dict[str, str] = {}
-    for item in items:
-        name, sep, value = item.partition("=")
-        if not sep or not name or not value:
-            raise UsageError(f"--gain takes NAME=VALUE, got {item!r}")
-        gains[name.strip()] = value.strip()
-    return gains
 
 
 def _run_all(specs: Sequence[Any], conditions: Any) -> list[Any]:
