@@ -13,7 +13,7 @@ import time
 from foundation.keys import Keys
 from foundation.messages import HandwheelCommand, HandwheelSetting
 from foundation.node import node_io
-from foundation.runtime import Cadence, RateKeeper
+from foundation.runtime import Cadence, RateKeeper, request_realtime
 from foundation.zenoh_io import control_publisher, subscribe_latest
 from foundation.zenoh_settings import ZenohSettings
 from handwheel_node.source import HandwheelCore
@@ -25,6 +25,7 @@ def run(args: argparse.Namespace, stop: threading.Event) -> int:
     except ValueError as exc:  # the CLI reports a ValueError as a one-line usage error
         raise ValueError(f"--profile: {exc}") from None
     keys = Keys(args.vehicle)
+    request_realtime("handwheel", args.rt_priority)  # starved, it publishes in bursts and Zenoh drops some
     with node_io("handwheel", ZenohSettings.from_args(args), keys) as io:
         pub = control_publisher(io.session, keys.handwheel_command)
         _sub, setting_in = subscribe_latest(io.session, keys.handwheel_set)

@@ -73,7 +73,7 @@ def node_commands(args: argparse.Namespace, wheel_limits: tuple[float, int]) -> 
     commands = {
         "wheel": ["wheel", "--rate", str(args.rate), "--initial-angle", str(args.initial_angle), *limits, *rt, *common],
         "controller": ["controller", *law, *gains, *rt, *common],
-        "handwheel": ["handwheel", "--profile", args.profile, "--rate", str(args.rate), *common],
+        "handwheel": ["handwheel", "--profile", args.profile, "--rate", str(args.rate), *rt, *common],
     }
     if not args.no_console:
         commands["console"] = ["console", "--port", str(args.console_port), *law, "--profile", args.profile, *common]

@@ -63,6 +63,7 @@ def controller_args(p: argparse.ArgumentParser) -> None:
 
 
 def handwheel_args(p: argparse.ArgumentParser) -> None:
+    add_rt_priority_arg(p)
     p.add_argument("--profile", default="sine", help=PROFILE_HELP)
     p.add_argument("--rate", type=float, default=1000.0, help="publish rate in Hz (default 1000)")
 
