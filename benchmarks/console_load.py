@@ -21,11 +21,11 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from benchmarks.loop_latency import free_port_block, log  # noqa: E402
+from benchmarks.loop_latency import free_port_block, log, loop_commands, start_loop  # noqa: E402
 from foundation.keys import Keys  # noqa: E402
 from foundation.zenoh_io import open_session  # noqa: E402
 from sbw.evaluation import wheel_window  # noqa: E402
-from sbw.launcher import Ports, ProcessGroup, describe, node_settings, observer_settings  # noqa: E402
+from sbw.launcher import Ports, ProcessGroup, observer_settings  # noqa: E402
 from sbw.observer import Observer  # noqa: E402
 from tests.browser_driver import console_page, missing_browser  # noqa: E402
 
@@ -56,21 +56,8 @@ def main() -> int:
     session = open_session(observer_settings("p2p", ports), "observer")
     observer = Observer(session, Keys(vehicle))
     try:
-        rt = ["--rt-priority", str(args.rt_priority)]
-        commands = {
-            "wheel": ["wheel", *rt],
-            "controller": ["controller", *rt],
-            "handwheel": ["handwheel"],
-            "console": ["console", "--port", str(http_port)],
-        }
-        for name, command in commands.items():
-            settings = node_settings("p2p", name, ports)
-            group.start(name, [*command, "--vehicle", vehicle, *settings.as_flags()], describe(settings))
-        deadline = time.monotonic() + 40
-        while (s := observer.latest_state()) is None or s.watchdog != "engaged":
-            if time.monotonic() > deadline or group.exited():
-                raise RuntimeError("the loop did not close")
-            time.sleep(0.05)
+        commands = {**loop_commands(args.rt_priority), "console": ["console", "--port", str(http_port)]}
+        start_loop(group, observer, ports, vehicle, commands)
         time.sleep(2.0)
         log(f"window 1: console up, no browser, {args.duration:g} s")
         without = window(observer, args.duration)

@@ -67,6 +67,32 @@ def free_port_block(count: int, start: int = 20000) -> int:
     raise RuntimeError("no free port block")
 
 
+def loop_commands(rt_priority: int) -> dict[str, list[str]]:
+    """The three nodes as ``sbw demo`` starts them: wheel and controller real-time, the hand-wheel not."""
+    rt = ["--rt-priority", str(rt_priority)]
+    return {"wheel": ["wheel", *rt], "controller": ["controller", *rt], "handwheel": ["handwheel"]}
+
+
+def start_loop(
+    group: ProcessGroup,
+    observer: Observer,
+    ports: Ports,
+    vehicle: str,
+    commands: dict[str, list[str]],
+    topology: str = "p2p",
+    timeout_s: float = 40.0,
+) -> None:
+    """Start the nodes and wait until the wheel reports the loop engaged (RuntimeError if it does not)."""
+    for name, command in commands.items():
+        settings = node_settings(topology, name, ports)  # type: ignore[arg-type]
+        group.start(name, [*command, "--vehicle", vehicle, *settings.as_flags()], describe(settings))
+    deadline = time.monotonic() + timeout_s
+    while (state := observer.latest_state()) is None or state.watchdog != "engaged":
+        if time.monotonic() > deadline or group.exited():
+            raise RuntimeError("the SBW loop did not close")
+        time.sleep(0.05)
+
+
 def endpoint_settings(port: int, routed: bool, listen: bool) -> ZenohSettings:
     """p2p: pong listens, ping connects; routed: both are clients of a router on ``port``."""
     endpoint = (f"tcp/127.0.0.1:{port}",)
@@ -156,22 +182,7 @@ def sbw_loop(duration_s: float, rt_priority: int, topology: str) -> dict[str, ob
     observer_session = open_session(observer_settings(topology, ports), "observer")
     observer = Observer(observer_session, keys)
     try:
-        commands = {
-            "wheel": ["wheel", "--rt-priority", str(rt_priority)],
-            "controller": ["controller", "--rt-priority", str(rt_priority)],
-            "handwheel": ["handwheel"],
-        }
-        for name, command in commands.items():
-            settings = node_settings(topology, name, ports)  # type: ignore[arg-type]
-            group.start(name, [*command, "--vehicle", vehicle, *settings.as_flags()], describe(settings))
-        deadline = time.monotonic() + 30
-        while True:
-            state = observer.latest_state()
-            if state is not None and state.watchdog == "engaged":
-                break
-            if time.monotonic() > deadline or group.exited():
-                raise RuntimeError("the SBW loop did not close")
-            time.sleep(0.05)
+        start_loop(group, observer, ports, vehicle, loop_commands(rt_priority), topology, timeout_s=30.0)
         time.sleep(1.0)  # skip the engagement transient
         before = observer.status("wheel")
         observer.clear()

@@ -8,7 +8,10 @@ node that owns them (HandwheelSetting on .../handwheel/set, ControllerSelection
 on .../controller/select), and updates the scene, the
 status panel and, at a third of the rate, the plots. A choice the operator
 made is re-sent once a second; the nodes apply it idempotently, so a node
-that restarts picks it up. The console may run on another machine than the nodes.
+that restarts picks it up. The view settings (the car's speed, the steering
+ratio) go out as ConsoleView on .../console/view at start, on change and once a
+second, so a recording can draw the car on the path the console showed. The
+console may run on another machine than the nodes.
 
 Scene (+Z up, the car's frame: x forward, y left): the car body and wheels,
 the front wheels and the rack following the measured pinion angle through the
@@ -22,7 +25,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -33,6 +35,7 @@ import viser.transforms as vtf
 import zenoh
 
 from console.bicycle import Bicycle, BicycleParams
+from console.car_geometry import CarGeometry
 from console.model import (
     GAIN_SLIDERS,
     LAW_CHOICES,
@@ -44,6 +47,7 @@ from console.model import (
 from controller_node.registry import default_params, make_params, resolve_gains
 from foundation.keys import Keys
 from foundation.messages import (
+    ConsoleView,
     ControllerSelection,
     HandwheelCommand,
     HandwheelSetting,
@@ -114,6 +118,8 @@ class Scene:
         sc = server.scene
         self.bicycle = bicycle
         wheelbase = bicycle.params.wheelbase_m
+        self.geometry = geometry = CarGeometry(wheelbase_m=wheelbase)
+        radius = geometry.wheel_radius_m
         sc.configure_default_lights(cast_shadow=False)  # software WebGL: shadows cost most of the frame rate
         server.initial_camera.position = (-6.5, -5.5, 4.5)
         server.initial_camera.look_at = (wheelbase / 2, 0.0, 0.6)
@@ -126,25 +132,25 @@ class Scene:
             "/car/cabin", color=(170, 200, 235), dimensions=(2.0, 1.6, 0.55), position=(wheelbase / 2 - 0.3, 0.0, 1.32)
         )
         tire = vtf.SO3.from_x_radians(np.pi / 2).wxyz
-        for name, x, y in (("rl", 0.0, 0.85), ("rr", 0.0, -0.85)):
+        for name, position in zip(("rl", "rr"), geometry.rear_wheels().values(), strict=True):
             sc.add_cylinder(
-                f"/car/{name}/tire", radius=0.36, height=0.26, color=(25, 25, 25), wxyz=tire, position=(x, y, 0.36)
+                f"/car/{name}/tire", radius=radius, height=0.26, color=(25, 25, 25), wxyz=tire, position=position
             )
         self.front = []
         self.ghost = []
-        for name, y in (("fl", 0.85), ("fr", -0.85)):
-            frame = sc.add_frame(f"/car/{name}", show_axes=False, position=(wheelbase, y, 0.36))
-            sc.add_cylinder(f"/car/{name}/tire", radius=0.36, height=0.26, color=(25, 25, 25), wxyz=tire)
+        for name, position in zip(("fl", "fr"), geometry.front_wheels().values(), strict=True):
+            frame = sc.add_frame(f"/car/{name}", show_axes=False, position=position)
+            sc.add_cylinder(f"/car/{name}/tire", radius=radius, height=0.26, color=(25, 25, 25), wxyz=tire)
             self.front.append(frame)
-            ghost = sc.add_frame(f"/car/{name}_ghost", show_axes=False, position=(wheelbase, y, 0.36))
+            ghost = sc.add_frame(f"/car/{name}_ghost", show_axes=False, position=position)
             sc.add_cylinder(
                 f"/car/{name}_ghost/tire", radius=0.37, height=0.27, color=(230, 60, 60), opacity=0.35, wxyz=tire
             )
             self.ghost.append(ghost)
         self.rack = sc.add_box(
-            "/car/rack", color=(200, 200, 60), dimensions=(0.08, 1.4, 0.08), position=(wheelbase - 0.25, 0.0, 0.5)
+            "/car/rack", color=(200, 200, 60), dimensions=(0.08, 1.4, 0.08), position=geometry.rack_centre
         )
-        self.handwheel = sc.add_frame("/handwheel", show_axes=False, position=(wheelbase / 2, 0.45, 2.4))
+        self.handwheel = sc.add_frame("/handwheel", show_axes=False, position=geometry.handwheel_centre)
         verts, faces = torus(0.38, 0.035)
         sc.add_mesh_simple("/handwheel/rim", verts, faces, color=(30, 30, 30))
         for k in range(3):
@@ -157,7 +163,7 @@ class Scene:
                 position=(0.19 * math.cos(k * 2 * np.pi / 3), 0.19 * math.sin(k * 2 * np.pi / 3), 0.0),
             )
         sc.add_box("/handwheel/marker", color=(230, 60, 60), dimensions=(0.06, 0.1, 0.05), position=(0.0, 0.38, 0.02))
-        self._tilt = vtf.SO3.from_y_radians(-np.pi / 2 + 0.45)
+        self._tilt = vtf.SO3.from_y_radians(-np.pi / 2 + geometry.column_tilt_rad)
 
     def update(self, measured_rad: float, command_rad: float) -> None:
         b = self.bicycle
@@ -166,7 +172,8 @@ class Scene:
             frame.wxyz = yaw(delta)
         for frame in self.ghost:
             frame.wxyz = yaw(delta_cmd)
-        self.rack.position = (b.params.wheelbase_m - 0.25, 8e-3 * measured_rad * RACK_VISUAL_SCALE, 0.5)
+        x, _, z = self.geometry.rack_centre
+        self.rack.position = (x, 8e-3 * measured_rad * RACK_VISUAL_SCALE, z)
         self.handwheel.wxyz = (self._tilt @ vtf.SO3.from_z_radians(command_rad)).wxyz
         # the world under a car fixed at the origin: p_car = R(-psi) (p_world - p)
         c, s = math.cos(b.heading), math.sin(b.heading)
@@ -218,6 +225,8 @@ class Console:
         self._alive_sub = session.liveliness().declare_subscriber(keys.all_alive, self._on_alive, history=True)
         self._select_pub = session.declare_publisher(keys.controller_select, encoding=zenoh.Encoding.APPLICATION_JSON)
         self._setting_pub = session.declare_publisher(keys.handwheel_set, encoding=zenoh.Encoding.APPLICATION_JSON)
+        self._view_pub = session.declare_publisher(keys.console_view, encoding=zenoh.Encoding.APPLICATION_JSON)
+        self._view_speed_kmh: float | None = None  # the speed last published
         self._seq = 0
         self._state: WheelState | None = None
         self._command_rad = 0.0
@@ -348,6 +357,8 @@ class Console:
             stop.wait(max(0.0, next_tick - time.monotonic()))
             now = time.monotonic()
             self._apply_requests()
+            if self.requests.speed_kmh != self._view_speed_kmh:
+                self._publish_view()
             if now - last_resend >= 1.0:
                 self._resend()
                 last_resend = now
@@ -403,6 +414,7 @@ class Console:
             self._publish_setting()
 
     def _resend(self) -> None:
+        self._publish_view()
         if self.selection.law_chosen:
             self._publish_selection()
         if self.selection.reference_chosen:
@@ -419,6 +431,14 @@ class Console:
             seq=seq, stamp_ns=stamp, controller=controller, preset=preset, gains=dict(self.selection.gains)
         )
         self._select_pub.put(message.encode())
+
+    def _publish_view(self) -> None:
+        seq, stamp = self._stamp()
+        self._view_speed_kmh = self.requests.speed_kmh
+        view = ConsoleView(
+            seq=seq, stamp_ns=stamp, speed_kmh=self._view_speed_kmh, steering_ratio=self.bicycle.params.steering_ratio
+        )
+        self._view_pub.put(view.encode())
 
     def _publish_setting(self) -> None:
         seq, stamp = self._stamp()
@@ -445,7 +465,7 @@ class Console:
         self.status.content = status_markdown(alive, status, self._state, artdc_bound_ms(gains))
 
     def close(self) -> None:
-        for entity in (self._state_in, self._command_in, self._status_sub, self._alive_sub):
+        for entity in (self._state_in, self._command_in, self._status_sub, self._alive_sub, self._view_pub):
             entity.undeclare()  # type: ignore[attr-defined]
 
 
@@ -475,7 +495,7 @@ def run(args: argparse.Namespace, stop: threading.Event) -> int:
                 BicycleParams(steering_ratio=args.steering_ratio),
                 rate_hz=args.rate,
             )
-            print(f"[console] open http://{args.host}:{server.get_port()}/", file=sys.stderr, flush=True)
+            io.log(f"open http://{args.host}:{server.get_port()}/")
             try:
                 console.run(stop)
             finally:

@@ -12,6 +12,7 @@ COPY controller_node controller_node
 COPY handwheel_node handwheel_node
 COPY netdelay netdelay
 COPY console console
+COPY recording recording
 COPY sim sim
 COPY sbw sbw
 COPY deploy deploy

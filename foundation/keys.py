@@ -71,6 +71,17 @@ class Keys:
     def all_alive(self) -> str:
         return f"{self.prefix}/alive/*"
 
+    def log(self, node: str) -> str:
+        return f"{self.prefix}/log/{node}"
+
+    @property
+    def all_log(self) -> str:
+        return f"{self.prefix}/log/*"
+
+    @property
+    def console_view(self) -> str:
+        return f"{self.prefix}/console/view"
+
     @property
     def everything(self) -> str:
         return f"{self.prefix}/**"

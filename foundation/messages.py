@@ -192,6 +192,26 @@ class NetDelaySetting(Message):
     SCHEMA: ClassVar[str] = "sbw.NetDelaySetting"
     up: str = ""
     down: str = ""
+LogLevel = Literal["debug", "info", "warning", "error"]
+
+
+@dataclass(frozen=True, slots=True)
+class NodeLog(Message):
+    """One line of a node's log (key .../log/<node>): what it prints on stderr, for recordings and Foxglove."""
+
+    SCHEMA: ClassVar[str] = "sbw.NodeLog"
+    node: str = ""
+    level: LogLevel = "info"
+    text: str = ""
+
+
+@dataclass(frozen=True, slots=True)
+class ConsoleView(Message):
+    """The console's view settings (key .../console/view): the car's speed on its path, the steering ratio."""
+
+    SCHEMA: ClassVar[str] = "sbw.ConsoleView"
+    speed_kmh: float = bounded(0.0, 1000.0, 30.0)
+    steering_ratio: float = bounded(0.1, 100.0, 12.0)
 
 
 ALL_MESSAGES: tuple[type[Message], ...] = (
@@ -202,6 +222,8 @@ ALL_MESSAGES: tuple[type[Message], ...] = (
     ControllerSelection,
     HandwheelSetting,
     NetDelaySetting,
+    NodeLog,
+    ConsoleView,
 )
 
 
@@ -209,6 +231,7 @@ ALL_MESSAGES: tuple[type[Message], ...] = (
 
 _MAX_MAP_ENTRIES = 64
 _MAX_STRING = 256
+MAX_STRING = _MAX_STRING  # characters of a string field (a longer log line is cut to it)
 
 
 def _reject_constant(token: str) -> None:
@@ -328,12 +351,14 @@ def _schema_of(kind: Any, bounds: tuple[float, float] | None) -> dict[str, Any]:
 
 __all__ = [
     "ALL_MESSAGES",
+    "ConsoleView",
     "ControllerSelection",
     "HandwheelCommand",
     "HandwheelSetting",
     "Message",
     "MessageError",
     "NetDelaySetting",
+    "NodeLog",
     "NodeStatus",
     "TorqueCommand",
     "WheelState",

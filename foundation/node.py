@@ -1,4 +1,9 @@
-"""What every node adapter shares: session + liveliness token + status publisher, and decode-or-count."""
+"""What every node adapter shares: session + liveliness token + status and log publishers, and decode-or-count.
+
+A node's log lines go to stderr and, as ``NodeLog`` messages, to ``.../log/<node>``
+(recordings and the Foxglove bridge show them); lines printed before the session
+opens or after it closes reach stderr only.
+"""
 
 from __future__ import annotations
 
@@ -12,7 +17,7 @@ from typing import TypeVar
 import zenoh
 
 from foundation.keys import Keys
-from foundation.messages import Message, MessageError, NodeStatus
+from foundation.messages import MAX_STRING, LogLevel, Message, MessageError, NodeLog, NodeStatus
 from foundation.zenoh_io import open_session, status_publisher
 from foundation.zenoh_settings import ZenohSettings
 
@@ -29,6 +34,8 @@ class NodeIO:
     _status_seq: int = 0
     _decoder_faults: int = 0
     _status_pub: zenoh.Publisher | None = None
+    _log_pub: zenoh.Publisher | None = None
+    _log_seq: int = 0
 
     def decode(self, cls: type[M], payload: bytes | None) -> M | None:
         """Decode a payload, or count it as rejected (by schema) and return None. Never raises."""
@@ -41,9 +48,23 @@ class NodeIO:
         except Exception as exc:  # a decoder bug must not take the node down: count it, say it once
             self.count_rejected(cls.SCHEMA)
             if not self._decoder_faults:
-                print(f"[{self.name}] rejected a {cls.SCHEMA} the decoder did not expect: {exc!r}", file=sys.stderr)
+                self.log(f"rejected a {cls.SCHEMA} the decoder did not expect: {exc!r}", "warning")
             self._decoder_faults += 1
         return None
+
+    def log(self, text: str, level: LogLevel = "info") -> None:
+        """One log line: ``[node] text`` on stderr, and a ``NodeLog`` on ``.../log/<node>``. Never raises."""
+        print(f"[{self.name}] {text}", file=sys.stderr, flush=True)
+        try:
+            if self._log_pub is None:
+                self._log_pub = status_publisher(self.session, self.keys.log(self.name))
+            self._log_seq += 1
+            line = NodeLog(
+                seq=self._log_seq, stamp_ns=time.monotonic_ns(), node=self.name, level=level, text=text[:MAX_STRING]
+            )
+            self._log_pub.put(line.encode())
+        except zenoh.ZError:
+            pass  # the line is on stderr; a closing session must not take the node down
 
     def count_rejected(self, schema: str) -> None:
         """A message that decoded but was refused (a bad selection or setting), or did not decode."""
@@ -76,8 +97,10 @@ def node_io(name: str, settings: ZenohSettings, keys: Keys) -> Iterator[NodeIO]:
     session = open_session(settings, name)
     try:
         token = session.liveliness().declare_token(keys.alive(name))
-        print(f"[{name}] up: zenoh id {session.zid()}, keys under {keys.prefix}/", file=sys.stderr, flush=True)
-        yield NodeIO(name, keys, session)
+        io = NodeIO(name, keys, session)
+        io.log(f"up: zenoh id {session.zid()}, keys under {keys.prefix}/")
+        yield io
+        io.log("stopping")
         token.undeclare()
     finally:
         session.close()

@@ -2,7 +2,8 @@
 
 Standard library only (it runs before anything is installed):
   1. creates ``.venv`` beside the repository (once) and installs the project
-     with its test extras into it (again only when pyproject.toml changed);
+     with its test, benchmark and foxglove extras into it (again only when
+     pyproject.toml changed);
   2. ``test``: installs Debian's chromium (browser tests) and openssl (test
      certificates) when running as root and they are missing, then runs pytest in the venv (exit status 5,
      "no tests collected", is turned into a failure: an empty run proves nothing);
@@ -40,9 +41,9 @@ def ensure_venv() -> None:
     digest = hashlib.sha256((ROOT / "pyproject.toml").read_bytes()).hexdigest()
     if STAMP.exists() and STAMP.read_text() == digest:
         return
-    log("installing the project, its test tools and benchmark references into the venv")
+    log("installing the project, its test tools, benchmark references and the Foxglove bridge into the venv")
     pip = [str(venv_bin("python")), "-m", "pip", "--disable-pip-version-check", "-q"]
-    subprocess.run([*pip, "install", "-e", f"{ROOT}[test,bench]"], check=True)
+    subprocess.run([*pip, "install", "-e", f"{ROOT}[test,bench,foxglove]"], check=True)
     STAMP.write_text(digest)
 
 

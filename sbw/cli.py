@@ -1,4 +1,4 @@
-"""The sbw command line: simulation, delay bounds, nodes, router, the delay relay and the demo.
+"""The sbw command line: simulation, delay bounds, nodes, router, delay relays, the demo and recordings.
 
 Every command takes ``--json`` (one JSON object on stdout; progress and logs on
 stderr). A bad argument is one line on stderr and exit status 2, never a trace.
@@ -10,12 +10,28 @@ from __future__ import annotations
 import sys
 from collections.abc import Sequence
 
-from sbw import commands_bound, commands_demo, commands_netdelay, commands_nodes, commands_secure, commands_sim
+from sbw import (
+    commands_bound,
+    commands_demo,
+    commands_netdelay,
+    commands_nodes,
+    commands_record,
+    commands_secure,
+    commands_sim,
+)
 from sbw.cli_common import EXIT_USAGE, OneLineParser, UsageError, emit
 
 __all__ = ["EXIT_USAGE", "OneLineParser", "UsageError", "build_parser", "emit", "main"]
 
-COMMAND_MODULES = (commands_sim, commands_bound, commands_nodes, commands_netdelay, commands_demo, commands_secure)
+COMMAND_MODULES = (
+    commands_sim,
+    commands_bound,
+    commands_nodes,
+    commands_netdelay,
+    commands_demo,
+    commands_secure,
+    commands_record,
+)
 
 
 def build_parser() -> OneLineParser:

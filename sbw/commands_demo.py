@@ -9,15 +9,20 @@ is stopped within 2 s either way, and every Zenoh session is closed.
 ``--reference-net-delay`` put ``sbw netdelay`` relays on the links that carry
 those paths (``sbw.relays``), and size the wheel's command-age and sample
 limits for the largest loop delay the profiles can make.
+``--record FILE`` records the whole run to MCAP: an ``sbw record`` child started
+before the nodes and stopped after them, with the run's configuration as the
+file's ``sbw.run`` metadata.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import threading
 import time
 from dataclasses import asdict
+from pathlib import Path
 from typing import Any
 
 from foundation.delay_grammar import DELAY_HELP
@@ -26,6 +31,8 @@ from sbw.commands_nodes import CONTROLLERS, PROFILE_HELP, add_gain_arg, add_rt_p
 
 ENGAGE_TIMEOUT_S = 30.0
 RELAY_START_TIMEOUT_S = 30.0  # a relay's port listens once Python and numpy are loaded: seconds on a busy machine
+RECORDER_START_S = 60.0  # the recorder's own start-up (imports, session) on a loaded machine
+RECORDER_STOP_S = 15.0  # it writes what it has queued, then the summary and the footer
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -44,6 +51,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_rt_priority_arg(p, default=50)
     p.add_argument("--console-port", type=int, default=8080, help="port of the browser console (default 8080)")
     p.add_argument("--no-console", action="store_true", help="do not start the browser console")
+    p.add_argument("--record", type=Path, default=None, metavar="FILE.mcap", help="record the run to an MCAP file")
     p.add_argument("--json", action="store_true", help="print one JSON object (with --duration)")
     g = p.add_argument_group("network delay (a relay on the link that carries the path; none given: no relay)")
     g.add_argument("--net-delay", metavar="PROFILE", help=f"command path, controller -> wheel: {DELAY_HELP}")
@@ -80,6 +88,50 @@ def node_commands(args: argparse.Namespace, wheel_limits: tuple[float, int]) -> 
     return commands
 
 
+def run_config(args: argparse.Namespace) -> dict[str, str]:
+    """The run's configuration for a recording's ``sbw.run`` metadata (what ``sbw sim replay`` reads back)."""
+    from controller_node.registry import parse_gains, resolve_gains
+
+    return {
+        "recorded_by": "sbw demo --record",
+        "controller": args.controller,
+        "preset": args.preset,
+        "gains": json.dumps(resolve_gains(args.controller, args.preset, parse_gains(args.gain))),
+        "profile": args.profile,
+        # the seam for network-delay injection: a demo flag --net-delay PROFILE is recorded here as given
+        "injected_delay": str(getattr(args, "net_delay", None) or "none"),
+        "topology": args.topology,
+        "secure": str(args.secure).lower(),
+        "rate_hz": str(args.rate),
+        "initial_angle_rad": str(args.initial_angle),
+        "rt_priority": str(args.rt_priority),
+        "console": str(not args.no_console).lower(),
+        "duration_s": "until stopped" if args.duration is None else str(args.duration),
+        "wheel": "sbw wheel defaults: encoder seed 0, stribeck as_written, actuator 40 Nm and 20000 Nm/s",
+        "command_line": " ".join(["sbw", *sys.argv[1:]]),
+    }
+
+
+def recorder_command(args: argparse.Namespace) -> list[str]:
+    """``sbw record`` for ``--record``: the run's configuration as metadata, at normal priority.
+
+    Never above a node: the hand-wheel node runs at normal priority, and a
+    real-time recorder would delay its publications (measured: dropped
+    hand-wheel commands under load).
+    """
+    meta = [item for key, value in run_config(args).items() for item in ("--meta", f"{key}={value}")]
+    return ["record", "-o", str(args.record), "--vehicle", args.vehicle, *meta]
+
+
+def _wait_for_recording(path: Path, child: Any) -> None:
+    """The recorder writes the file's header and metadata just before it subscribes."""
+    deadline = time.monotonic() + RECORDER_START_S
+    while not (path.exists() and path.stat().st_size > 0):
+        if child.process.poll() is not None or time.monotonic() > deadline:
+            raise UsageError(f"the recorder did not start writing {path}")
+        time.sleep(0.05)
+
+
 def run_demo(args: argparse.Namespace) -> int:
     from controller_node.registry import make_params, parse_gains, resolve_gains
     from foundation.keys import Keys
@@ -105,6 +157,9 @@ def run_demo(args: argparse.Namespace) -> int:
         raise UsageError("--json needs --duration (a live demo prints a status line a second)")
     if not 1024 <= args.port_base <= 65000:
         raise UsageError(f"--port-base must be in 1024..65000, got {args.port_base}")
+    if args.record is not None and (args.record.exists() or not args.record.parent.is_dir()):
+        why = "exists (recordings are never overwritten)" if args.record.exists() else "is not in a folder"
+        raise UsageError(f"--record {args.record} {why}")
     # bad choices are usage errors here, not a dead child later
     parse_profile(args.profile)
     make_params(args.controller, resolve_gains(args.controller, args.preset, parse_gains(args.gain)))
@@ -120,6 +175,7 @@ def run_demo(args: argparse.Namespace) -> int:
     wheel_limits = _wheel_limits(args, delay)
     direct = through_relays("observer", observer_settings(args.topology, ports), relays)
     group = ProcessGroup()
+    recorder = ProcessGroup()  # stopped after the nodes, so their last lines and statuses are in the file
     with stop_on_signals() as stop, secure_layout(args.secure, keys, ports.router) as secure:
         try:
             if args.topology == "routed":
@@ -128,6 +184,12 @@ def run_demo(args: argparse.Namespace) -> int:
                 group.start("router", ["router", *rt, *settings.as_flags()], describe(settings))
                 if not wait_for_port(ports.router):  # clients give up at once on a router not yet listening
                     raise UsageError(f"the router did not listen on port {ports.router}")
+            observing = secure.node_settings("observer") if secure else direct
+            if args.record is not None:  # before the nodes: it sees them come up
+                child = recorder.start(
+                    "recorder", [*recorder_command(args), *observing.as_flags()], describe(observing)
+                )
+                _wait_for_recording(args.record, child)
             for plan in relays:  # before the nodes: they connect through them
                 where = f"{plan.client} -> :{plan.listen_port} -> {plan.server} :{plan.target_port}"
                 settings = relay_session(plan, direct)
@@ -143,9 +205,10 @@ def run_demo(args: argparse.Namespace) -> int:
             setup = f"{args.topology}{', secured' if secure else ''}"
             print(f"sbw demo ({setup}, {args.controller}, profile {args.profile}):", file=sys.stderr)
             print(group.table(), file=sys.stderr, flush=True)
+            if recorder.children:
+                print(recorder.table(), file=sys.stderr, flush=True)
             if not args.no_console:
                 print(f"console: http://127.0.0.1:{args.console_port}/", file=sys.stderr, flush=True)
-            observing = secure.node_settings("observer") if secure else direct
             session = open_session(observing, "observer")
             try:
                 observer = Observer(session, keys)
@@ -157,6 +220,9 @@ def run_demo(args: argparse.Namespace) -> int:
                 session.close()
         finally:
             codes = group.stop()
+            codes.update(recorder.stop(timeout_s=RECORDER_STOP_S))
+    if args.record is not None:
+        print(f"sbw demo: recorded to {args.record} (recorder exit {codes.get('recorder')})", file=sys.stderr)
     if result is None:
         print(f"sbw demo: stopped; exit codes {codes}", file=sys.stderr)
         return 0
@@ -171,6 +237,8 @@ def run_demo(args: argparse.Namespace) -> int:
         },
     }
     result["wheel_limits"] = {"max_command_age_s": wheel_limits[0], "remembered_samples": wheel_limits[1]}
+    if args.record is not None:
+        result["recording"] = str(args.record)
     emit(result, args.json, _text)
     return 0
 

@@ -1,4 +1,4 @@
-"""``sbw sim``: offline runs: the thesis experiments (thesis-ch2, thesis-ch3) and single runs (run)."""
+"""``sbw sim``: offline runs: the thesis experiments (thesis-ch2, thesis-ch3), single runs (run), replays (replay)."""
 
 from __future__ import annotations
 
@@ -69,6 +69,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the encoder noise and jitter")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(handler=run_single)
+
+    p = sim_sub.add_parser("replay", help="replay a recording: its reference and measured loop delay, its law")
+    p.add_argument(
+        "recording", type=Path, metavar="RUN.mcap", help="a recording of `sbw record` or `sbw demo --record`"
+    )
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(handler=run_replay)
 
 
 def _run_all(specs: Sequence[Any], conditions: Any) -> list[Any]:
@@ -173,6 +180,16 @@ def run_single(args: argparse.Namespace) -> int:
         },
     }
     emit(payload, args.json, _run_text)
+    return 0
+
+
+def run_replay(args: argparse.Namespace) -> int:
+    from sbw import run_replay
+    from sbw.run_report import load
+
+    if not args.recording.is_file():
+        raise UsageError(f"{args.recording}: no such file")
+    emit(run_replay.replay_recording(load(args.recording)), args.json, run_replay.text)
     return 0
 
 

@@ -14,7 +14,7 @@ import numpy as np
 from sim.scenarios import RunOutcome
 
 
-def _save(fig: plt.Figure, path: Path) -> Path:
+def save_figure(fig: plt.Figure, path: Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -37,7 +37,7 @@ def _tracking(outcomes: Sequence[RunOutcome], title: str, path: Path) -> Path:
     bottom.set_ylabel("error (deg)")
     bottom.set_xlabel("time (s)")
     bottom.grid(alpha=0.3)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def _gains(outcomes: Sequence[RunOutcome], names: Sequence[str], title: str, path: Path) -> Path:
@@ -52,7 +52,7 @@ def _gains(outcomes: Sequence[RunOutcome], names: Sequence[str], title: str, pat
         ax.grid(alpha=0.3)
     axes[0, 0].figure.suptitle(title)
     axes[-1, 0].set_xlabel("time (s)")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def _state(outcome: RunOutcome, path: Path) -> Path:
@@ -69,7 +69,7 @@ def _state(outcome: RunOutcome, path: Path) -> Path:
     bottom.set_ylabel("velocity (rad/s)")
     bottom.set_xlabel("time (s)")
     bottom.legend(loc="upper right", fontsize=8)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def chapter_2_figures(asmc: RunOutcome, lambda_100: RunOutcome, lambda_50: RunOutcome, out: Path) -> list[Path]:

@@ -60,8 +60,9 @@ def test_help_texts_are_plain_text_without_docstring_markup() -> None:
     texts = {"sbw": parser.format_help(), **{name: p.format_help() for name, p in subcommands.items()}}
     marked = {name: text for name, text in texts.items() if "``" in text}
     assert not marked, f"reStructuredText markup in --help: {sorted(marked)}"
-    description = "The sbw command line: simulation, delay bounds, nodes, router, the delay relay and the demo."
-    assert description in " ".join(texts["sbw"].split())  # after the (wrapped) usage, itself wrapped
+    description = texts["sbw"].split("\n\n")[1]  # the paragraph after the (wrapped) usage lines
+    expected = "The sbw command line: simulation, delay bounds, nodes, router, delay relays, the demo and recordings."
+    assert " ".join(description.split()) == expected
 
 
 @pytest.mark.parametrize(

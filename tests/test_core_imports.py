@@ -2,12 +2,12 @@
 
 Static rules, read from every module's imports (function-local ones too):
 each package imports only the floors below it (``LAYERS``), no core imports
-an adapter (the modules that talk Zenoh) or Zenoh/viser, and there is no
+an adapter (the modules that talk Zenoh) or Zenoh/viser/foxglove-sdk, and there is no
 import cycle between modules or between folders. Each rule is also shown to
 catch a violation planted in a small fake tree.
 
 At run time, a fresh interpreter gets a ``sys.meta_path`` finder that refuses
-``zenoh`` and ``viser`` (and their submodules) before anything else is
+``zenoh``, ``viser`` and ``foxglove`` (and their submodules) before anything else is
 imported; every core module is imported and a 0.1 s closed-loop run is
 simulated.
 """
@@ -31,8 +31,9 @@ LAYERS: dict[str, frozenset[str]] = {
     **{node: frozenset({"foundation"}) for node in NODES},
     "netdelay": frozenset({"foundation"}),  # the delay relay stands beside the nodes
     "console": frozenset({"foundation", *NODES}),
+    "recording": frozenset({"foundation", *NODES, "console"}),  # the car model of the console, for Foxglove frames
     "sim": frozenset({"foundation", *NODES}),
-    "sbw": frozenset({"foundation", *NODES, "netdelay", "console", "sim"}),
+    "sbw": frozenset({"foundation", *NODES, "netdelay", "console", "recording", "sim"}),
 }
 APPLICATION = "sbw"
 # modules that open Zenoh sessions or serve the browser: everything else below the application is a core
@@ -45,9 +46,12 @@ ADAPTERS = frozenset(
         "netdelay.node",
         "console.node",
         "console",
+        "recording.tap",
+        "recording.recorder",
+        "recording.bridge",
     }
 )
-FOREIGN_ADAPTER_PACKAGES = ("zenoh", "viser")
+FOREIGN_ADAPTER_PACKAGES = ("zenoh", "viser", "foxglove")  # foxglove: the optional foxglove-sdk
 
 
 def project_modules(root: Path, packages: Iterable[str]) -> dict[str, Path]:
@@ -239,7 +243,7 @@ SCRIPT = textwrap.dedent(
     import importlib.abc
     import sys
 
-    BLOCKED = ("zenoh", "viser")
+    BLOCKED = ("zenoh", "viser", "foxglove")
 
 
     class Refuse(importlib.abc.MetaPathFinder):

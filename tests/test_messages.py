@@ -22,12 +22,14 @@ import pytest
 from foundation.messages import (
     ALL_MESSAGES,
     MAX_PAYLOAD_BYTES,
+    ConsoleView,
     ControllerSelection,
     HandwheelCommand,
     HandwheelSetting,
     Message,
     MessageError,
     NetDelaySetting,
+    NodeLog,
     NodeStatus,
     TorqueCommand,
     WheelState,
@@ -85,6 +87,8 @@ EXAMPLES: dict[type[Message], Message] = {
     ControllerSelection: ControllerSelection(seq=4, stamp_ns=8, controller="pid", gains={"kp": 120.0}),
     HandwheelSetting: HandwheelSetting(seq=9, stamp_ns=10, profile="step:0.5:4", target_angle_rad=-0.4),
     NetDelaySetting: NetDelaySetting(seq=11, stamp_ns=12, up="jitter:0.01:0.03", down=""),
+    NodeLog: NodeLog(seq=2, stamp_ns=11, node="wheel", level="warning", text="CPU wake-up latency not held"),
+    ConsoleView: ConsoleView(seq=5, stamp_ns=12, speed_kmh=55.0, steering_ratio=14.5),
 }
 
 

@@ -1,0 +1,292 @@
+"""Recording a real 20 s loop at 1 kHz: nothing lost, every message valid, a SIGKILLed recorder, report, replay.
+
+One run is shared by the module (a module-scoped fixture): ``sbw demo --duration
+20 --record run.mcap`` (its recorder, an ``sbw record`` child, starts before the
+nodes), a second recorder, ``sbw record -o killed.mcap``, started once the loop
+runs and SIGKILLed 8 s after its first flush, and the test's own plain subscriber to
+``sbw/<vehicle>/**`` (Zenoh's FIFO, read after the run). The tests then read both files back: per channel the
+messages equal the source's sequence span with no gap (a message no subscriber
+received, one the publisher dropped under CPU starvation with its latest-value
+``CongestionControl.DROP``, is reported and must stay rare; one the test's
+subscriber received and the recording lacks fails the test); every
+channel has a JSON Schema and every message validates (the Foxglove ones also
+as foxglove-sdk's own types); the killed file reads back without its footer,
+with at most about a second lost; ``sbw report`` and ``sbw sim replay`` work on
+both; the replay's RMS error is within 15 % of the recorded one.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+import uuid
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from foundation.keys import Keys
+from foundation.zenoh_io import open_session
+from recording.channels import REGISTRY
+from recording.mcap_file import McapContents, read_mcap
+from sbw.launcher import Ports, observer_settings
+from tests.conftest import REPO, child_env, find_free_ports
+from tests.recording_checks import invalid_messages
+
+DURATION_S = 20.0
+KILL_AFTER_S = 8.0  # after the loop closed
+FLUSH_PERIOD_S = 0.5
+MAX_LOSS_S = 1.0  # "at most about one second lost" after a SIGKILL
+KILOHERTZ_KEYS = ("wheel/state", "controller/torque", "handwheel/command")
+
+pytestmark = [pytest.mark.zenoh, pytest.mark.slow]
+
+
+@dataclass
+class RecordedRun:
+    run: McapContents
+    killed: McapContents
+    demo: dict  # the demo's own --json summary of the same run
+    vehicle: str
+    killed_at_ns: int  # wall clock
+    folder: Path
+    seen: dict[str, set[int]]  # per key, the sequence numbers the test's own subscriber received
+
+
+def sbw(*args: str, timeout: float = 300.0) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "sbw", *args], cwd=REPO, env=child_env(), capture_output=True, text=True, timeout=timeout
+    )
+
+
+def spawn(args: list[str], folder: Path, name: str) -> subprocess.Popen[bytes]:
+    with open(folder / f"{name}.out", "wb") as out, open(folder / f"{name}.err", "wb") as err:
+        return subprocess.Popen(
+            [sys.executable, "-m", "sbw", *args],
+            stdout=out,
+            stderr=err,
+            stdin=subprocess.DEVNULL,
+            env=child_env(),
+            cwd=REPO,
+            start_new_session=True,
+        )
+
+
+def stderr_of(folder: Path, name: str) -> str:
+    return (folder / f"{name}.err").read_text(errors="replace")
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory) -> RecordedRun:
+    folder = tmp_path_factory.mktemp("recorded")
+    base = find_free_ports(5)[0]
+    vehicle = f"rec{os.getpid()}x{uuid.uuid4().hex[:10]}"
+    common = ["--port-base", str(base), "--vehicle", vehicle]
+    session = open_session(observer_settings("p2p", Ports(base)), "observer")  # the test's own subscriber:
+    subscriber = session.declare_subscriber(Keys(vehicle).everything, zenoh.handlers.FifoChannel(1 << 18))  # read after
+    run_args = ["demo", "--duration", str(DURATION_S), "--json", "--no-console", "--record", str(folder / "run.mcap")]
+    demo = spawn([*run_args, *common], folder, "demo")
+    kill_args = ["record", "-o", str(folder / "killed.mcap"), "--flush-period", str(FLUSH_PERIOD_S)]
+    killed = None
+    try:
+        deadline = time.monotonic() + 90.0
+        while "loop closed" not in stderr_of(folder, "demo"):
+            assert demo.poll() is None and time.monotonic() < deadline, stderr_of(folder, "demo")[-3000:]
+            time.sleep(0.1)
+        killed = spawn([*kill_args, *common], folder, "killed")  # once the loop runs: the nodes start unhurried
+        deadline = time.monotonic() + 60.0
+        while not (folder / "killed.mcap").exists() or (folder / "killed.mcap").stat().st_size < 50_000:
+            assert killed.poll() is None and time.monotonic() < deadline, stderr_of(folder, "killed")[-3000:]
+            time.sleep(0.05)  # it has flushed the loop's messages: count the seconds from here
+        time.sleep(KILL_AFTER_S)
+        assert killed.poll() is None, stderr_of(folder, "killed")[-3000:]
+        killed_at_ns = time.time_ns()
+        killed.send_signal(signal.SIGKILL)
+        killed.wait(10.0)
+        code = demo.wait(DURATION_S + 90.0)
+        assert code == 0, stderr_of(folder, "demo")[-3000:]
+        result = json.loads((folder / "demo.out").read_text())
+        seen: dict[str, set[int]] = {}
+        while (sample := subscriber.try_recv()) is not None:
+            with contextlib.suppress(ValueError, KeyError, TypeError):
+                seen.setdefault(str(sample.key_expr), set()).add(json.loads(sample.payload.to_bytes())["seq"])
+        subscriber.undeclare()
+        run, killed_file = read_mcap(folder / "run.mcap"), read_mcap(folder / "killed.mcap")
+        return RecordedRun(run, killed_file, result, vehicle, killed_at_ns, folder, seen)
+    finally:
+        for process in (p for p in (demo, killed) if p is not None):
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(process.pid, signal.SIGKILL)
+            process.wait(10.0)
+        with contextlib.suppress(zenoh.ZError):  # after the processes, so they are stopped whatever happens here
+            session.close()
+
+
+def sequences(contents: McapContents) -> dict[str, list[int]]:
+    """Per typed channel, the source's counters in the file (checked against MCAP's sequence and publish time)."""
+    out = {}
+    for channel in contents.channels:
+        if channel.schema_name not in REGISTRY:
+            continue
+        seqs = []
+        for m in channel.messages:
+            body = json.loads(m.data)
+            assert (m.sequence, m.publish_time_ns) == (body["seq"] & 0xFFFF_FFFF, body["stamp_ns"]), channel.topic
+            seqs.append(body["seq"])
+        assert len(set(seqs)) == len(seqs), f"{channel.topic}: a duplicate"
+        out[channel.topic] = sorted(seqs)
+    return out
+
+
+def gaps(seqs: list[int]) -> set[int]:
+    return set(range(seqs[0], seqs[-1] + 1)) - set(seqs)
+
+
+def test_a_20_s_loop_at_1_khz_is_recorded_with_no_message_lost(recorded):
+    run = recorded.run
+    assert run.complete, run.stopped_because
+    prefix = f"sbw/{recorded.vehicle}"
+    print(
+        f"\n{run.message_count} messages, {run.size_bytes / 1e6:.2f} MB over {run.time_span_s:.1f} s "
+        f"({run.size_bytes / run.time_span_s / 1e3:.0f} kB/s)"
+    )
+    source_drops = {}
+    for topic, seqs in sorted(sequences(run).items()):
+        missing = gaps(seqs)
+        seen = recorded.seen.get(topic, set())
+        print(
+            f"  {len(seqs):>7}  seq {seqs[0]}..{seqs[-1]}  {topic}" + (f"  ({len(missing)} missing)" if missing else "")
+        )
+        lost = sorted(missing & seen)  # another subscriber got them: the recording lost them
+        assert not lost, f"{topic}: {len(lost)} messages the test's subscriber received are not recorded: {lost[:10]}"
+        if missing:
+            source_drops[topic] = sorted(missing)
+        assert len(seqs) + len(missing) == seqs[-1] - seqs[0] + 1
+    if source_drops:  # received by no subscriber: dropped by the publisher (CongestionControl.DROP) under load
+        print(f"  dropped at the source, seen by no subscriber: { {t: s[:8] for t, s in source_drops.items()} }")
+    spans = {topic: seqs[-1] - seqs[0] + 1 for topic, seqs in sequences(run).items()}
+    assert sum(map(len, source_drops.values())) <= 1e-3 * sum(spans.values()), source_drops
+    counts = {topic: len(seqs) for topic, seqs in sequences(run).items()}
+    for key in KILOHERTZ_KEYS:
+        assert counts[f"{prefix}/{key}"] >= 0.95 * DURATION_S * 1000, key
+    for node in ("wheel", "controller", "handwheel"):
+        assert counts[f"{prefix}/status/{node}"] >= 0.9 * DURATION_S * 10, node
+    summary = run.metadata["sbw.recording_summary"]
+    assert json.loads(summary["closed_cleanly"]) is True
+    assert json.loads(summary["unknown_payloads"]) == {}
+    assert json.loads(summary["channels"]) == {c.topic: len(c.messages) for c in run.channels}
+
+
+def test_every_channel_has_a_schema_and_every_message_validates(recorded):
+    for contents in (recorded.run, recorded.killed):
+        assert invalid_messages(contents) == [], contents.path
+        for channel in contents.channels:  # receive order: log times never go back within a channel
+            times = [m.log_time_ns for m in channel.messages]
+            assert times == sorted(times), channel.topic
+    topics = {c.topic for c in recorded.run.channels}
+    prefix = f"sbw/{recorded.vehicle}/foxglove"
+    expected = {f"{prefix}/log"} | {
+        f"{prefix}/tf/{part}" for part in ("car", "front_left_wheel", "front_right_wheel", "pinion", "handwheel")
+    }
+    assert expected <= topics
+    log = [json.loads(m.data)["message"] for m in recorded.run.channel(f"{prefix}/log").messages]
+    assert any("watchdog waiting -> engaged" in line for line in log), log
+    nodes_lines = [line for line in log if line.startswith(("up: ", "stopping"))]
+    assert nodes_lines, log  # the nodes' own log lines (NodeLog), as printed on their stderr
+
+
+def test_the_recording_says_what_produced_it(recorded):
+    meta = recorded.run.metadata
+    run = meta["sbw.run"]
+    assert {k: run[k] for k in ("controller", "preset", "profile", "topology", "injected_delay")} == {
+        "controller": "adaptive",
+        "preset": "",
+        "profile": "sine",
+        "topology": "p2p",
+        "injected_delay": "none",
+    }
+    assert json.loads(run["gains"]) == {} and run["vehicle"] == recorded.vehicle
+    assert "--record" in run["command_line"]
+    assert meta["sbw.provenance"]["host"] and meta["sbw.provenance"]["version.mcap"].startswith("1.")
+    assert float(meta["sbw.recording"]["flush_period_s"]) == 0.5
+    assert "sbw.recording_summary" not in recorded.killed.metadata  # it never closed
+    assert recorded.killed.metadata["sbw.run"]["recorded_by"] == "sbw record"
+
+
+def test_a_sigkilled_recorder_leaves_a_file_that_reads_back_with_at_most_about_a_second_lost(recorded):
+    killed, run = recorded.killed, recorded.run
+    assert killed.truncated and killed.stopped_because
+    last_ns = max(m.log_time_ns for c in killed.channels for m in c.messages)
+    loss_s = (recorded.killed_at_ns - last_ns) / 1e9
+    wheel = f"sbw/{recorded.vehicle}/wheel/state"
+    kept = {json.loads(m.data)["seq"] for m in killed.channel(wheel).messages}
+    lost = [
+        m
+        for m in run.channel(wheel).messages
+        if last_ns < m.log_time_ns <= recorded.killed_at_ns and json.loads(m.data)["seq"] not in kept
+    ]
+    print(
+        f"\nSIGKILL: {killed.message_count} messages read back ({killed.stopped_because}); the last one "
+        f"{loss_s:.3f} s before the kill; the full recording has {len(lost)} wheel states after it"
+    )
+    assert 0.0 <= loss_s <= MAX_LOSS_S
+    assert len(kept) > KILL_AFTER_S * 1000 * 0.8
+    full = sequences(run)
+    for topic, seqs in sequences(killed).items():  # what it kept has no gap the full recording does not have
+        assert gaps(seqs) <= gaps(full[topic]), topic
+
+
+def test_report_works_on_both_and_says_which_is_truncated(recorded):
+    fig = recorded.folder / "figures"
+    proc = sbw("report", str(recorded.run.path), "--json", "--figures", str(fig))
+    assert proc.returncode == 0, proc.stderr
+    report = json.loads(proc.stdout)
+    assert report["truncated"] is False and report["samples"] >= recorded.demo["samples"]
+    states = [json.loads(m.data) for m in recorded.run.channel(f"sbw/{recorded.vehicle}/wheel/state").messages]
+    engaged = {s["seq"] for s in states if s["watchdog"] == "engaged"}
+    errors, answered = [], set()  # each applied command once, for a sample in the file
+    for s in states:
+        q = s["applied_sample_seq"]
+        if s["watchdog"] == "engaged" and q in engaged and q not in answered:
+            answered.add(q)
+            errors.append(math.degrees(s["tracking_error_rad"]))
+    assert report["samples"] == len(errors)
+    assert math.isclose(report["rms_error_deg"], math.sqrt(sum(e * e for e in errors) / len(errors)), rel_tol=1e-9)
+    print(
+        f"\nreport: RMS error {report['rms_error_deg']:.4f} deg over {report['samples']} samples "
+        f"(the demo's own 20 s window: {recorded.demo['rms_error_deg']:.4f} deg, {recorded.demo['samples']})"
+    )
+    assert report["watchdog_trips"] == 0 and report["rejected"] == {}
+    assert 0.0 <= report["deadline_miss_ratio"] < 0.05
+    assert all(Path(f).read_bytes()[:4] == b"\x89PNG" for f in report["figures"])
+    proc = sbw("report", str(recorded.killed.path), "--no-figures")
+    assert proc.returncode == 0, proc.stderr
+    assert "TRUNCATED" in proc.stdout
+    proc = sbw("report", str(recorded.run.path), str(recorded.killed.path), "--json", "--no-figures")
+    assert proc.returncode == 0, proc.stderr
+    assert [r["truncated"] for r in json.loads(proc.stdout)["runs"]] == [False, True]
+
+
+def test_replay_from_the_file_matches_the_recorded_run(recorded):
+    results = {}
+    for name, contents in (("run", recorded.run), ("killed", recorded.killed)):
+        proc = sbw("sim", "replay", str(contents.path), "--json")
+        assert proc.returncode == 0, proc.stderr
+        results[name] = r = json.loads(proc.stdout)
+        rec, rep = r["recorded"]["rms_error_deg"], r["replayed"]["rms_error_deg"]
+        print(
+            f"\n{name}: recorded RMS error {rec:.4f} deg, replayed {rep:.4f} deg, ratio {rec / rep:.3f} "
+            f"over {r['window_s'][1] - r['window_s'][0]:.1f} s (gains from {r['gains_from']})"
+        )
+    full = results["run"]
+    assert full["gains_from"] == "the run's metadata (sbw.run)" and full["truncated"] is False
+    rec, rep = full["recorded"]["rms_error_deg"], full["replayed"]["rms_error_deg"]
+    assert abs(rec - rep) <= 0.15 * rep
+    assert results["killed"]["truncated"] is True
