@@ -32,7 +32,7 @@ from sbw.commands_nodes import CONTROLLERS, PROFILE_HELP, add_gain_arg, add_rt_p
 ENGAGE_TIMEOUT_S = 30.0
 RELAY_START_TIMEOUT_S = 30.0  # a relay's port listens once Python and numpy are loaded: seconds on a busy machine
 RECORDER_START_S = 60.0  # the recorder's own start-up (imports, session) on a loaded machine
-RECORDER_STOP_S = 15.0  # it writes what it has queued, then the summary and the footer
+RECORDER_STOP_S = 60.0  # it writes what it has queued (a backlog on a loaded machine), then the footer
 
 
 def register(sub: argparse._SubParsersAction) -> None:
