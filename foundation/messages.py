@@ -192,6 +192,8 @@ class NetDelaySetting(Message):
     SCHEMA: ClassVar[str] = "sbw.NetDelaySetting"
     up: str = ""
     down: str = ""
+
+
 LogLevel = Literal["debug", "info", "warning", "error"]
 
 

@@ -186,8 +186,9 @@ def run_demo(args: argparse.Namespace) -> int:
                     raise UsageError(f"the router did not listen on port {ports.router}")
             observing = secure.node_settings("observer") if secure else direct
             if args.record is not None:  # before the nodes: it sees them come up
+                recording = secure.node_settings("recorder") if secure else observing
                 child = recorder.start(
-                    "recorder", [*recorder_command(args), *observing.as_flags()], describe(observing)
+                    "recorder", [*recorder_command(args), *recording.as_flags()], describe(recording)
                 )
                 _wait_for_recording(args.record, child)
             for plan in relays:  # before the nodes: they connect through them

@@ -65,26 +65,30 @@ def rights(keys: Keys) -> dict[str, Rights]:
     k = keys
     return {
         "wheel": Rights(
-            put=(k.wheel_state, k.status("wheel")), subscribe=(k.torque_command,), tokens=(k.alive("wheel"),)
+            put=(k.wheel_state, k.status("wheel"), k.log("wheel")),
+            subscribe=(k.torque_command,),
+            tokens=(k.alive("wheel"),),
         ),
         "controller": Rights(
-            put=(k.torque_command, k.status("controller")),
+            put=(k.torque_command, k.status("controller"), k.log("controller")),
             subscribe=(k.wheel_state, k.handwheel_command, k.controller_select),
             tokens=(k.alive("controller"),),
         ),
         "handwheel": Rights(
-            put=(k.handwheel_command, k.status("handwheel")),
+            put=(k.handwheel_command, k.status("handwheel"), k.log("handwheel")),
             subscribe=(k.handwheel_set,),
             tokens=(k.alive("handwheel"),),
         ),
         "console": Rights(
-            put=(k.controller_select, k.handwheel_set),
+            put=(k.controller_select, k.handwheel_set, k.console_view, k.log("console")),
             subscribe=(k.wheel_state, k.handwheel_command, k.all_status),
             tokens=(k.alive("console"),),
             watch=(k.all_alive,),
         ),
         # the demo's and the tests' measuring session: reads the loop, writes nothing
         "observer": Rights(subscribe=(k.wheel_state, k.torque_command, k.all_status), watch=(k.all_alive,)),
+        # the recorder: reads every key of the vehicle (sbw record, sbw demo --record), writes nothing
+        "recorder": Rights(subscribe=(k.everything,), watch=(k.all_alive,)),
     }
 
 

@@ -93,7 +93,21 @@ def test_only_the_right_role_may_put_on_each_key():
     assert allowed(policy, keys.torque_command, "put", "egress") == {
         identity(keys, "wheel"),
         identity(keys, "observer"),
+        identity(keys, "recorder"),  # reads every key of the vehicle, writes none
     }
+    for role in NODE_ROLES:  # a node's log lines are its own too
+        assert allowed(policy, keys.log(role), "put", "ingress") == {identity(keys, role)}
+    assert allowed(policy, keys.console_view, "put", "ingress") == {identity(keys, "console")}
+    assert not any(
+        allowed(policy, key, "put", "ingress") & {identity(keys, "recorder")}
+        for key in (
+            keys.torque_command,
+            keys.wheel_state,
+            keys.handwheel_command,
+            keys.controller_select,
+            keys.status("wheel"),
+        )
+    )
     assert allowed(policy, Keys("other").torque_command, "put", "ingress") == set()  # another vehicle: nobody
     every_subject = {s["id"] for s in policy["subjects"]}
     assert every_subject == {identity(keys, r) for r in ROLES}
