@@ -115,9 +115,9 @@ def run_config(args: argparse.Namespace) -> dict[str, str]:
 def recorder_command(args: argparse.Namespace) -> list[str]:
     """``sbw record`` for ``--record``: the run's configuration as metadata, at normal priority.
 
-    Never above a node: the hand-wheel node runs at normal priority, and a
-    real-time recorder would delay its publications (measured: dropped
-    hand-wheel commands under load).
+    Below every node (they run SCHED_FIFO): a recorder must never delay a
+    node's publications (measured before the hand-wheel ran real-time: its
+    commands were dropped under load).
     """
     meta = [item for key, value in run_config(args).items() for item in ("--meta", f"{key}={value}")]
     return ["record", "-o", str(args.record), "--vehicle", args.vehicle, *meta]
