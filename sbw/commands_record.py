@@ -33,7 +33,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--rt-priority",
         type=int,
         default=0,
-        help="SCHED_FIFO priority (default 0: normal); only below every node's, and the hand-wheel node runs at 0",
+        help="SCHED_FIFO priority (default 0: normal); if used, below every node's (the demo runs them at 50)",
     )
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     p.set_defaults(handler=run_record)
