@@ -68,9 +68,9 @@ def free_port_block(count: int, start: int = 20000) -> int:
 
 
 def loop_commands(rt_priority: int) -> dict[str, list[str]]:
-    """The three nodes as ``sbw demo`` starts them: wheel and controller real-time, the hand-wheel not."""
+    """The three nodes as ``sbw demo`` starts them, all three real-time."""
     rt = ["--rt-priority", str(rt_priority)]
-    return {"wheel": ["wheel", *rt], "controller": ["controller", *rt], "handwheel": ["handwheel"]}
+    return {"wheel": ["wheel", *rt], "controller": ["controller", *rt], "handwheel": ["handwheel", *rt]}
 
 
 def start_loop(

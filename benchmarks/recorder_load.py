@@ -1,6 +1,6 @@
 """Does recording slow the 1 kHz loop? Deadline misses and loop delay with and without a recorder, in one run.
 
-Starts the wheel, controller (SCHED_FIFO ``--rt-priority``) and hand-wheel nodes
+Starts the wheel, controller and hand-wheel nodes (SCHED_FIFO ``--rt-priority``)
 as ``sbw demo`` does, then alternates windows of ``--duration`` s without and
 with a recorder (``sbw record``, a process of its own at normal priority, as
 ``sbw demo --record`` starts it), ``--rounds`` times, so that slow
