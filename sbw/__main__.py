@@ -4,4 +4,5 @@ import sys
 
 from sbw.cli import main
 
-sys.exit(main())
+if __name__ == "__main__":  # a spawned worker of the sweep re-imports its parent's main module
+    sys.exit(main())

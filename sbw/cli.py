@@ -18,6 +18,7 @@ from sbw import (
     commands_record,
     commands_secure,
     commands_sim,
+    commands_sweep,
 )
 from sbw.cli_common import EXIT_USAGE, OneLineParser, UsageError, emit
 
@@ -25,6 +26,7 @@ __all__ = ["EXIT_USAGE", "OneLineParser", "UsageError", "build_parser", "emit", 
 
 COMMAND_MODULES = (
     commands_sim,
+    commands_sweep,
     commands_bound,
     commands_nodes,
     commands_netdelay,

@@ -67,6 +67,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--stribeck", choices=("as_written", "signed"), default="as_written", help="friction form")
     p.add_argument("--gain", action="append", default=[], metavar="NAME=VALUE", help="override a controller gain")
     p.add_argument("--seed", type=int, default=0, help="seed of the encoder noise and jitter")
+    p.add_argument(
+        "--through-loss",
+        action="store_true",
+        help="keep running after the wheel is lost (|th - th^d| > 45 deg); by default the run stops there",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(handler=run_single)
 
@@ -143,7 +148,7 @@ def run_single(args: argparse.Namespace) -> int:
     from wheel_node.plant import PlantParams, SbwPlant
     from wheel_node.sensor import Encoder, EncoderParams
 
-    config = SimConfig(args.duration, args.dt, args.substeps)
+    config = SimConfig(args.duration, args.dt, args.substeps, stop_on_loss=not args.through_loss)
     controller = make_controller(args.controller, parse_gains(args.gain), torque_limit_nm=args.torque_limit)
     encoder = Encoder(EncoderParams(seed=args.seed)) if args.sensor == "encoder" else None
     loop = ClosedLoop(
@@ -163,6 +168,8 @@ def run_single(args: argparse.Namespace) -> int:
         "controller": args.controller,
         **result.metrics().as_dict(),
         "diverged_at_s": result.diverged_at_s,
+        "lost_at_s": result.lost_at_s,
+        "lost_reason": result.lost_reason,
         "final_gains": {name: float(values[-1]) for name, values in result.gains.items()},
         "conditions": {
             "amplitude_rad": args.amplitude,
@@ -202,7 +209,11 @@ def _with_duration(conditions: Any, duration: float | None) -> Any:
 
 
 def _diverged(row: dict[str, Any]) -> str:
-    return f"  DIVERGED at {row['diverged_at_s']:.2f} s" if row.get("diverged_at_s") else ""
+    """Where the wheel was lost (and the run blew up), after a row's numbers."""
+    text = f"  LOST at {row['lost_at_s']:.2f} s ({row['lost_reason']})" if row.get("lost_at_s") is not None else ""
+    if row.get("diverged_at_s"):
+        text += f"  DIVERGED at {row['diverged_at_s']:.2f} s"
+    return text
 
 
 def _ch2_text(p: dict[str, Any]) -> str:

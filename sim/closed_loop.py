@@ -13,11 +13,22 @@ Fixed step and deterministic. Each controller period Ts (zero-order hold):
 The recorded loop delay of a tick is that of the command delivered during it
 (arrival time minus the time of the sample it was computed from), the quantity
 the wheel node measures live for each command it applies.
+
+Loss of the wheel: after each tick the true state is checked. The wheel is
+*lost* once |th - th^d| exceeds ``loss_error_deg`` (45 deg, the "no loss" line
+of the predictor issue) or |th'| exceeds ``divergence_velocity_rad_s``;
+``SimResult.lost_at_s`` and ``lost_reason`` record the first time and why.
+A velocity divergence always ends the run (``diverged_at_s``: the numbers
+would overflow). An error loss ends it only with ``stop_on_loss`` (the sweep
+and ``sbw sim run`` set it), so the metrics cover the run up to the loss and
+never thousands of degrees; the thesis commands run through it and report
+the loss beside their as-written numbers.
 No clock, no I/O: progress is reported through an optional callback.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -43,6 +54,8 @@ class SimConfig:
     controller_period_s: float = 1e-3
     plant_substeps: int = 4
     divergence_velocity_rad_s: float = 1e4  # stop the run once |th'| exceeds this
+    loss_error_deg: float = 45.0  # the wheel is lost once |th - th^d| exceeds this
+    stop_on_loss: bool = False  # end the run at the loss (else only record it)
     start_time_s: float = 0.0  # time of the first tick (the plant's disturbances and the reference use it)
 
     def __post_init__(self) -> None:
@@ -52,6 +65,8 @@ class SimConfig:
             raise ValueError("controller period exceeds the duration")
         if self.plant_substeps < 1:
             raise ValueError("plant_substeps must be >= 1")
+        if not 0.0 < self.loss_error_deg < math.inf:
+            raise ValueError(f"loss_error_deg must be positive and finite, got {self.loss_error_deg}")
 
     @property
     def ticks(self) -> int:
@@ -95,7 +110,13 @@ class SimResult:
     saturated: np.ndarray
     loop_delay_s: np.ndarray  # of the command delivered during the tick (NaN if none): arrival - its sample
     gains: dict[str, np.ndarray]
-    diverged_at_s: float | None = None  # arrays end there when the loop blew up
+    diverged_at_s: float | None = None  # arrays end there when the loop blew up (|th'| beyond the limit)
+    lost_at_s: float | None = None  # first time the wheel was lost (see the module docstring)
+    lost_reason: str | None = None
+
+    @property
+    def lost(self) -> bool:
+        return self.lost_at_s is not None
 
     def metrics(self) -> TrackingMetrics:
         return tracking_metrics(self.angle, self.reference_angle, self.torque_applied)
@@ -123,7 +144,10 @@ def simulate(loop: ClosedLoop, config: SimConfig | None = None, progress: Progre
     applied_seq = 0
     last_command = 0.0
     limit = config.divergence_velocity_rad_s
+    loss_rad = math.radians(config.loss_error_deg)
     diverged_at: float | None = None
+    lost_at: float | None = None
+    lost_reason: str | None = None
 
     t0 = config.start_time_s
     for k in range(n):
@@ -182,15 +206,29 @@ def simulate(loop: ClosedLoop, config: SimConfig | None = None, progress: Progre
             plant.step(t_sub, torque, h)
         if not abs(plant.velocity) < limit:  # also catches NaN
             diverged_at = t + ts
+            if lost_at is None:
+                lost_at, lost_reason = diverged_at, f"|th'| beyond {limit:g} rad/s"
             n = k + 1
             break
+        if lost_at is None and not abs(rec["angle"][k] - ref.angle) <= loss_rad:  # the state at t_k
+            lost_at, lost_reason = t, f"|th - th^d| beyond {config.loss_error_deg:g} deg"
+            if config.stop_on_loss:
+                n = k + 1
+                break
         if progress is not None and k % report_every == 0:
             progress(k / n)
     if progress is not None:
         progress(1.0)
     trimmed = {name: values[:n] for name, values in rec.items()}
     gains = {name: values[:n] for name, values in gains.items()}
-    return SimResult(saturated=saturated[:n], gains=gains, diverged_at_s=diverged_at, **trimmed)
+    return SimResult(
+        saturated=saturated[:n],
+        gains=gains,
+        diverged_at_s=diverged_at,
+        lost_at_s=lost_at,
+        lost_reason=lost_reason,
+        **trimmed,
+    )
 
 
 _RECORDED = (

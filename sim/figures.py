@@ -1,8 +1,8 @@
-"""PNG figures of the thesis experiments (matplotlib, Agg backend; files only, no windows)."""
+"""PNG figures of the thesis experiments and the delay sweep (matplotlib, Agg backend; files only, no windows)."""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import matplotlib
@@ -11,12 +11,15 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
+from sim.closed_loop import SimConfig
 from sim.scenarios import RunOutcome
+from sim.sweep import TOLERANCE_DEG, SweepRow
 
 
 def save_figure(fig: plt.Figure, path: Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.tight_layout()
+    if fig.get_layout_engine() is None:
+        fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
@@ -96,3 +99,44 @@ def chapter_3_figures(outcomes: Sequence[RunOutcome], out: Path) -> list[Path]:
             _state(artdc, out / f"ch3_{variant}_state.png"),
         ]
     return paths
+
+
+def sweep_figure(rows: Sequence[SweepRow], bounds: Mapping[str, float], path: Path, title: str = "") -> Path:
+    """RMS error vs command-path delay, one curve per law (log y); the thesis's bounds as vertical lines.
+
+    A lost run's RMS covers only the time up to the loss, so it is not drawn on the curve: the strip
+    above marks, per law, every delay at which the wheel was lost.
+    """
+    laws = list(dict.fromkeys(r.label for r in rows))
+    fig, (strip, ax) = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True, height_ratios=[1, 4], layout="constrained")
+    for i, label in enumerate(laws):
+        law = sorted((r for r in rows if r.label == label), key=lambda r: r.delay_s)
+        delay_ms = np.array([1e3 * r.delay_s for r in law])
+        lost = np.array([r.lost for r in law])
+        rms = np.array([np.nan if r.lost else max(r.rms_error_deg, 1e-3) for r in law])
+        (line,) = ax.plot(delay_ms, rms, "-", lw=1.3, marker=".", ms=5, label=label)
+        strip.plot(delay_ms[lost], np.full(lost.sum(), i), "x", color=line.get_color(), ms=5, mew=1.2)
+    ax.axhline(TOLERANCE_DEG, color="0.4", ls=":", lw=1.0, label=f"{TOLERANCE_DEG:g} deg (the tolerance rule)")
+    for key, name, style in (
+        ("artdc_max_delay_s", "Lemma 3.3 (ARTDC)", "--"),
+        ("arolc_max_delay_s", "eq. max2 (AROLC)", "-."),
+    ):
+        for axis in (strip, ax):
+            axis.axvline(1e3 * bounds[key], color="k", ls=style, lw=1.0)
+        ax.plot([], [], color="k", ls=style, lw=1.0, label=f"{name}: {1e3 * bounds[key]:.0f} ms")
+    ax.set_yscale("log")
+    ax.set_xscale("symlog", linthresh=10.0, linscale=1.0)
+    ticks = [0, 2, 4, 6, 8, 10, 20, 30, 50, 100, 200, 300]
+    ax.set_xticks(ticks, [str(t) for t in ticks])
+    ax.set_xlim(-0.5, 1e3 * max(r.delay_s for r in rows) * 1.05 + 1.0)
+    ax.set_xlabel("command-path delay (ms; linear to 10 ms, log beyond)")
+    ax.set_ylabel("RMS tracking error (deg)")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(loc="upper left", fontsize=7, ncol=2)
+    strip.set_yticks(range(len(laws)), laws, fontsize=6)
+    strip.set_ylim(-0.7, len(laws) - 0.3)
+    strip.invert_yaxis()
+    strip.set_ylabel(f"lost\n(|e| > {SimConfig().loss_error_deg:g} deg)", fontsize=7)
+    strip.grid(alpha=0.3, axis="x")
+    strip.set_title(title or "Delay tolerance of every law (offline, sin(t), thesis plant)")
+    return _save(fig, path)

@@ -28,6 +28,8 @@ def outcome_row(outcome: RunOutcome, baseline: RunOutcome | None = None) -> dict
         "rms_torque_nm": m.rms_torque_nm,
         "max_error_deg": m.max_error_deg,
         "diverged_at_s": outcome.result.diverged_at_s,
+        "lost_at_s": outcome.result.lost_at_s,
+        "lost_reason": outcome.result.lost_reason,
     }
     if spec.lambda_ is not None:
         row["lambda"] = spec.lambda_

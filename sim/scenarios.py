@@ -10,14 +10,20 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, field
+from typing import Literal
 
 from controller_node.artdc import TUNED_OVERRIDES as ARTDC_TUNED
+from controller_node.estimator import EstimatorParams, VelocityEstimator
 from controller_node.registry import make_controller
 from foundation.delay import parse_delay
 from handwheel_node.profiles import Sine
 from sim.closed_loop import ClosedLoop, SimConfig, SimResult, simulate
 from sim.metrics import TrackingMetrics
 from wheel_node.plant import PlantParams, PlantState, SbwPlant
+from wheel_node.sensor import Encoder, EncoderParams
+
+Sensor = Literal["exact", "encoder"]
+FEEDBACK = {"exact": "exact state (th, th')", "encoder": "12-bit encoder + Kalman velocity estimate"}
 
 
 @dataclass(frozen=True, slots=True)
@@ -29,14 +35,24 @@ class Conditions:
     duration_s: float = 20.0
     controller_period_s: float = 1e-3
     plant_substeps: int = 4
-    delay: str = "none"
-    feedback: str = "exact state (th, th')"
+    delay: str = "none"  # command path, a ``--delay`` spec
+    sensor: Sensor = "exact"
     stribeck: str = "as_written"
     initial_angle_rad: float = 0.1
     initial_velocity_rad_s: float = 0.0
+    seed: int = 0  # of the encoder noise and the jitter draws
+    stop_on_loss: bool = False  # end a run once the wheel is lost (SimConfig.stop_on_loss)
+
+    def __post_init__(self) -> None:
+        if self.sensor not in FEEDBACK:
+            raise ValueError(f"sensor must be one of {', '.join(FEEDBACK)}, got {self.sensor!r}")
+
+    @property
+    def feedback(self) -> str:
+        return FEEDBACK[self.sensor]
 
     def as_dict(self) -> dict[str, object]:
-        return asdict(self)
+        return {**asdict(self), "feedback": self.feedback}
 
 
 @dataclass(frozen=True, slots=True)
@@ -67,20 +83,31 @@ class RunOutcome:
     metrics: TrackingMetrics
 
 
-def run(spec: RunSpec, conditions: Conditions, progress: Callable[[float], None] | None = None) -> RunOutcome:
+def build_loop(spec: RunSpec, conditions: Conditions) -> ClosedLoop:
+    """The closed loop of one run: thesis plant from the stated initial state, the law, A sin(w t), the delay."""
     plant = SbwPlant(
         PlantParams(stribeck=conditions.stribeck),  # type: ignore[arg-type]
         PlantState(conditions.initial_angle_rad, conditions.initial_velocity_rad_s),
     )
-    controller = make_controller(spec.controller, spec.overrides)
-    loop = ClosedLoop(
+    encoder = Encoder(EncoderParams(seed=conditions.seed)) if conditions.sensor == "encoder" else None
+    return ClosedLoop(
         plant,
-        controller,
+        make_controller(spec.controller, spec.overrides),
         Sine(conditions.amplitude_rad, conditions.omega_rad_s),
-        command_delay=parse_delay(conditions.delay),
+        sensor=encoder,
+        estimator=VelocityEstimator(EstimatorParams()) if encoder is not None else None,
+        command_delay=parse_delay(conditions.delay, seed=conditions.seed),
     )
-    config = SimConfig(conditions.duration_s, conditions.controller_period_s, conditions.plant_substeps)
-    result = simulate(loop, config, progress)
+
+
+def run(spec: RunSpec, conditions: Conditions, progress: Callable[[float], None] | None = None) -> RunOutcome:
+    config = SimConfig(
+        conditions.duration_s,
+        conditions.controller_period_s,
+        conditions.plant_substeps,
+        stop_on_loss=conditions.stop_on_loss,
+    )
+    result = simulate(build_loop(spec, conditions), config, progress)
     return RunOutcome(spec, result, result.metrics())
 
 

@@ -34,6 +34,8 @@ COMMANDS: dict[str, list[str]] = {
     "delay_const": [*RUN, "--delay", "const:0.005"],
     "torque_limit": [*RUN, "--torque-limit", "20"],
     "gain": [*RUN, "--gain", "lambda_=50"],
+    "lost": [*RUN, "--controller", "pid", "--delay", "const:0.05"],
+    "through_loss": [*RUN, "--controller", "pid", "--delay", "const:0.05", "--through-loss"],
     "bad_delay": [*RUN, "--delay", "bogus"],
     "bad_controller": [*RUN, "--controller", "nope"],
     "bad_amplitude": [*RUN, "--amplitude", "x"],
@@ -88,6 +90,14 @@ def test_run_json_has_the_metrics(cli):
     assert p["diverged_at_s"] is None
     assert p["conditions"]["duration_s"] == 2.0
     assert set(p["final_gains"]) == {"K0", "K1"}
+
+
+def test_run_stops_where_the_wheel_is_lost_unless_told_to_run_through(cli):
+    lost, through = payload(cli["lost"]), payload(cli["through_loss"])
+    assert lost["lost_at_s"] is not None and 0.0 < lost["lost_at_s"] < 1.0 and "45 deg" in lost["lost_reason"]
+    assert lost["max_error_deg"] < 90.0  # stopped there: no thousands of degrees
+    assert through["lost_at_s"] == lost["lost_at_s"] and through["max_error_deg"] > 10 * lost["max_error_deg"]
+    assert payload(cli["run"])["lost_at_s"] is None
 
 
 @pytest.mark.parametrize(
