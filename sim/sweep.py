@@ -166,18 +166,16 @@ def run_case(case: SweepCase) -> SweepRow:
         stop_on_loss=True,
     )
     outcome = run(spec, conditions)
-    m, result = outcome.metrics, outcome.result
+    result = outcome.result
     return SweepRow(
-        controller=case.controller,
-        preset=case.preset,
-        profile=c.profile,
-        delay_s=case.delay_s,
-        rms_error_deg=m.rms_error_deg,
-        max_error_deg=m.max_error_deg,
-        rms_torque_nm=m.rms_torque_nm,
+        case.controller,
+        case.preset,
+        c.profile,
+        case.delay_s,
         lost=result.lost,
         lost_at_s=result.lost_at_s,
         lost_reason=result.lost_reason,
+        **outcome.metrics.as_dict(),
     )
 
 
