@@ -184,6 +184,7 @@ def run_single(args: argparse.Namespace) -> int:
             "rate_limit_nm_s": args.rate_limit,
             "stribeck": args.stribeck,
             "gains": parse_gains(args.gain),
+            "through_loss": args.through_loss,
         },
     }
     emit(payload, args.json, _run_text)
@@ -210,7 +211,8 @@ def _with_duration(conditions: Any, duration: float | None) -> Any:
 
 def _diverged(row: dict[str, Any]) -> str:
     """Where the wheel was lost (and the run blew up), after a row's numbers."""
-    text = f"  LOST at {row['lost_at_s']:.2f} s ({row['lost_reason']})" if row.get("lost_at_s") is not None else ""
+    lost = row.get("lost_at_s")
+    text = f"  wheel LOST at {lost:.2f} s ({row['lost_reason']})" if lost is not None else ""
     if row.get("diverged_at_s"):
         text += f"  DIVERGED at {row['diverged_at_s']:.2f} s"
     return text
@@ -265,5 +267,7 @@ def _run_text(p: dict[str, Any]) -> str:
     gains = ", ".join(f"{k}={v:.4g}" for k, v in p["final_gains"].items())
     return (
         f"{p['controller']}: RMS error {p['rms_error_deg']:.4f} deg, RMS torque {p['rms_torque_nm']:.4f} Nm, "
-        f"max error {p['max_error_deg']:.4f} deg{_diverged(p)}\nfinal gains: {gains}"
+        f"max error {p['max_error_deg']:.4f} deg{_diverged(p)}"
+        + ("; the run stopped there" if p["lost_at_s"] is not None and not p["conditions"]["through_loss"] else "")
+        + f"\nfinal gains: {gains}"
     )

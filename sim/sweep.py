@@ -26,7 +26,6 @@ import multiprocessing
 import os
 import signal
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from concurrent.futures import FIRST_EXCEPTION, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass
 from typing import Literal
 
@@ -45,7 +44,7 @@ TOLERANCE_DEG = 5.0
 # between 20 and 25; ASMC and the as-written ARTDC/AROLC lose the wheel already at 0. Beyond 30 ms the
 # grid is coarse and includes the thesis's bounds (eq. max2 127 ms, Lemma 3.3 179 ms).
 DEFAULT_DELAYS_S: tuple[float, ...] = (
-    *(i * 1e-3 for i in range(0, 31)),  # 0-30 ms every 1 ms
+    *(i / 1000 for i in range(31)),  # 0-30 ms every 1 ms
     *(0.035, 0.04, 0.045, 0.05, 0.06, 0.07, 0.08, 0.1, 0.127, 0.15, 0.179, 0.2, 0.25, 0.3),
 )
 
@@ -209,24 +208,29 @@ def run_sweep(
             report()
         return rows  # type: ignore[return-value]
     # spawn: a fresh interpreter per worker, safe whatever threads (Zenoh's, a test's) the parent has
-    context = multiprocessing.get_context("spawn")
-    pool = ProcessPoolExecutor(min(workers, len(cases)), mp_context=context, initializer=_ignore_sigint)
+    pool = multiprocessing.get_context("spawn").Pool(min(workers, len(cases)), initializer=_ignore_sigint)
     try:
-        futures = {pool.submit(runner, case): i for i, case in enumerate(cases)}
-        pending = set(futures)
-        while pending:
-            finished, pending = wait(pending, return_when=FIRST_EXCEPTION)
-            for future in finished:
-                rows[futures[future]] = future.result()  # a worker's exception is raised here
-                done += 1
+        jobs = [(runner, i, case) for i, case in enumerate(cases)]
+        for i, row in pool.imap_unordered(_run_indexed, jobs):  # a worker's exception is raised here
+            rows[i] = row
+            done += 1
             report()
+        pool.close()
+    except BaseException:
+        pool.terminate()  # Ctrl-C or a failed case: stop the workers now, lose nothing but this sweep
+        raise
     finally:
-        pool.shutdown(wait=True, cancel_futures=True)  # on Ctrl-C: the running cases finish, no orphans
+        pool.join()
     return rows  # type: ignore[return-value]
 
 
+def _run_indexed(job: tuple[Runner, int, SweepCase]) -> tuple[int, SweepRow]:
+    runner, i, case = job
+    return i, runner(case)
+
+
 def _ignore_sigint() -> None:
-    """Workers leave Ctrl-C to the parent, which cancels what has not started."""
+    """Workers leave Ctrl-C to the parent, which then terminates them."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
