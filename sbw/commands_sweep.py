@@ -134,7 +134,12 @@ def _text(p: dict[str, Any]) -> str:
         f"{c['tolerance_deg']:g} deg RMS without loss):",
     ]
     for law, tolerated in p["tolerated"].items():
-        shown = f"{1e3 * tolerated:7.1f} ms" if tolerated is not None else "   none: fails at the smallest delay swept"
+        if tolerated is not None:
+            shown = f"{1e3 * tolerated:7.1f} ms"
+        else:
+            first = min((r for r in rows if law_label(r["controller"], r["preset"]) == law), key=lambda r: r["delay_s"])
+            cell = _cell(first, c["tolerance_deg"])
+            shown = f"   none: fails at the smallest delay swept ({1e3 * first['delay_s']:g} ms: {cell})"
         lines.append(f"  {law:<{width}}{shown}")
     lines.append(
         f"bounds at the thesis's gains: Lemma 3.3 (ARTDC) {1e3 * b['artdc_max_delay_s']:.1f} ms, "
