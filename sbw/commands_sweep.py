@@ -30,7 +30,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="comma-separated laws, NAME (the thesis's gains) or NAME/PRESET (default: every law and preset)",
     )
     p.add_argument(
-        "--delays", default=None, metavar="LIST", help="comma-separated delays in s (default: 0-300 ms, 45 points)"
+        "--delays",
+        default=None,
+        metavar="LIST",
+        help="comma-separated command-path delays in s (default: 0-300 ms, every 1 ms to 30 ms, coarser beyond)",
     )
     p.add_argument(
         "--profile",
@@ -38,10 +41,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         default="const",
         help="const: every packet delayed d; jitter: uniform in [0.8 d, 1.2 d] per packet, seeded",
     )
-    p.add_argument("--duration", type=float, default=40.0, help="seconds per run (default 40)")
+    p.add_argument("--duration", type=float, default=40.0, metavar="S", help="seconds per run (default 40)")
     p.add_argument("--sensor", choices=("exact", "encoder"), default="exact", help="exact state or encoder + Kalman")
-    p.add_argument("--seed", type=int, default=0, help="seed of the jitter and the encoder noise (every row)")
-    p.add_argument("--workers", type=int, default=None, help="worker processes (default: every core)")
+    p.add_argument(
+        "--seed", type=int, default=0, metavar="N", help="seed of the jitter and the encoder noise (every row)"
+    )
+    p.add_argument("--workers", type=int, default=None, metavar="N", help="worker processes (default: every core)")
     p.add_argument("--figure", type=Path, default=None, metavar="PATH", help="write the RMS-vs-delay PNG there")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(handler=run_sweep_command)

@@ -40,7 +40,15 @@ def test_unknown_preset_is_a_value_error() -> None:
         resolve_gains("adaptive", "tuned")
 
 
-@pytest.mark.parametrize("argv", [["--help"], ["sim", "run", "--duration", "0.05", "--json"], ["bound", "--json"]])
+OFFLINE = [
+    ["--help"],
+    ["sim", "run", "--duration", "0.05", "--json"],
+    ["bound", "--json"],
+    ["sweep", "--controllers", "pid", "--delays", "0", "--duration", "0.05", "--workers", "1", "--json"],
+]
+
+
+@pytest.mark.parametrize("argv", OFFLINE)
 def test_offline_commands_never_load_zenoh_or_viser(argv: list[str]) -> None:
     code = (
         "import runpy, sys; sys.argv = ['sbw', *sys.argv[1:]]\n"
