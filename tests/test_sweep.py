@@ -20,9 +20,9 @@ import pytest
 
 from controller_node import registry
 from controller_node.delay_bound import delay_bounds
+from foundation.delay import parse_delay
 from sim import sweep
 from sim.closed_loop import SimConfig, simulate
-from foundation.delay import parse_delay
 from sim.scenarios import Conditions, RunSpec, build_loop
 from sim.sweep import SweepConditions, SweepRow, run_sweep, sweep_cases, tolerated_delays
 
