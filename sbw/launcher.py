@@ -17,7 +17,7 @@ import sys
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Literal, TextIO
 
 from foundation.zenoh_settings import LOOPBACK, Ports, ZenohSettings, loopback_mesh
 
@@ -73,15 +73,20 @@ class Child:
 
 @dataclass
 class ProcessGroup:
-    """Children started with ``sbw <command>``; ``stop`` ends them all within ``timeout_s``."""
+    """Children started with ``sbw <command>``; ``stop`` ends them all within ``timeout_s``.
+
+    Their output goes to ``log`` (stdout and stderr), or else stdout to our stderr and stderr to ours.
+    """
 
     children: list[Child] = field(default_factory=list)
+    log: TextIO | None = None
 
     def start(self, name: str, command: Sequence[str], where: str) -> Child:
         argv = [sys.executable, "-m", "sbw", *command]
         env = {**os.environ, "PYTHONUNBUFFERED": "1"}
         # stdout of a node carries only logs: send it to our stderr, keeping our stdout for --json.
-        process = subprocess.Popen(argv, stdout=sys.stderr.fileno(), stderr=None, env=env, stdin=subprocess.DEVNULL)
+        out, err = (self.log.fileno(), subprocess.STDOUT) if self.log is not None else (sys.stderr.fileno(), None)
+        process = subprocess.Popen(argv, stdout=out, stderr=err, env=env, stdin=subprocess.DEVNULL)
         child = Child(name, argv, where, process)
         self.children.append(child)
         return child

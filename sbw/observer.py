@@ -69,6 +69,19 @@ class Observer:
         self._states.clear()
         self._commands.clear()
 
+    def states_since(self, cursor: int) -> tuple[list[WheelState], int]:
+        """The wheel samples received since ``cursor`` (0: since the start or the last ``clear``), decoded, and
+        the cursor for the next call: a watcher polls without decoding the whole run again (malformed ones
+        are skipped here and counted by ``snapshot``)."""
+        payloads = self._states[cursor:]
+        states = []
+        for payload in payloads:
+            try:
+                states.append(WheelState.decode(payload))
+            except MessageError:
+                continue
+        return states, cursor + len(payloads)
+
     def latest_state(self) -> WheelState | None:
         for payload in reversed(self._states[-10:]):
             try:

@@ -101,34 +101,59 @@ def chapter_3_figures(outcomes: Sequence[RunOutcome], out: Path) -> list[Path]:
     return paths
 
 
-def sweep_figure(rows: Sequence[SweepRow], bounds: Mapping[str, float], path: Path, title: str = "") -> Path:
+def sweep_figure(
+    rows: Sequence[SweepRow],
+    bounds: Mapping[str, float],
+    path: Path,
+    title: str = "",
+    live: Sequence[SweepRow] | None = None,
+) -> Path:
     """RMS error vs command-path delay, one curve per law (log y); the thesis's bounds as vertical lines.
 
     A lost run's RMS covers only the time up to the loss, so it is not drawn on the curve: the strip
-    above marks, per law, every delay at which the wheel was lost.
+    above marks, per law, every delay at which the wheel was lost. ``live`` rows (``sbw sweep --live``)
+    are drawn dashed, with open circles, in their law's colour beside the offline ``rows`` (solid),
+    their losses as open circles in the strip.
     """
-    laws = list(dict.fromkeys(r.label for r in rows))
+    laws = list(dict.fromkeys([*(r.label for r in rows), *(r.label for r in live or ())]))
     fig, (strip, ax) = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True, height_ratios=[1, 4], layout="constrained")
     for i, label in enumerate(laws):
-        law = sorted((r for r in rows if r.label == label), key=lambda r: r.delay_s)
-        delay_ms = np.array([1e3 * r.delay_s for r in law])
-        lost = np.array([r.lost for r in law])
-        rms = np.array([np.nan if r.lost else max(r.rms_error_deg, 1e-3) for r in law])
-        (line,) = ax.plot(delay_ms, rms, "-", lw=1.3, marker=".", ms=5, label=label)
-        strip.plot(delay_ms[lost], np.full(lost.sum(), i), "x", color=line.get_color(), ms=5, mew=1.2)
+        color = f"C{i % 10}"
+        for source, line, marker in ((rows, "-", "."), (live or (), "--", "o")):
+            law = sorted((r for r in source if r.label == label), key=lambda r: r.delay_s)
+            if not law:
+                continue
+            delay_ms = np.array([1e3 * r.delay_s for r in law])
+            lost = np.array([r.lost for r in law])
+            rms = np.array([np.nan if r.lost else max(r.rms_error_deg, 1e-3) for r in law])
+            live_law = source is live
+            ax.plot(
+                delay_ms,
+                rms,
+                line,
+                color=color,
+                lw=1.3,
+                marker=marker,
+                ms=5,
+                mfc="none" if live_law else color,
+                label=f"{label} (live)" if live_law else label,
+            )
+            lost_marker = dict(marker="o", mfc="none", ms=7) if live_law else dict(marker="x", ms=5)
+            strip.plot(delay_ms[lost], np.full(lost.sum(), i), ls="none", color=color, mew=1.2, **lost_marker)
     ax.axhline(TOLERANCE_DEG, color="0.4", ls=":", lw=1.0, label=f"{TOLERANCE_DEG:g} deg (the tolerance rule)")
     for key, name, style in (
         ("artdc_max_delay_s", "Lemma 3.3 (ARTDC)", "--"),
-        ("arolc_max_delay_s", "eq. max2 (AROLC)", "-."),
+        ("arolc_max_delay_s", "Lemma 3.4, eq. max2 (AROLC)", "-."),
     ):
         for axis in (strip, ax):
             axis.axvline(1e3 * bounds[key], color="k", ls=style, lw=1.0)
         ax.plot([], [], color="k", ls=style, lw=1.0, label=f"{name}: {1e3 * bounds[key]:.0f} ms")
+    everything = [*rows, *(live or ())]
     ax.set_yscale("log")
     ax.set_xscale("symlog", linthresh=10.0, linscale=1.0)
     ticks = [0, 2, 4, 6, 8, 10, 20, 30, 50, 100, 200, 300]
     ax.set_xticks(ticks, [str(t) for t in ticks])
-    ax.set_xlim(-0.5, 1e3 * max(r.delay_s for r in rows) * 1.05 + 1.0)
+    ax.set_xlim(-0.5, max(1e3 * max(r.delay_s for r in everything), 1e3 * max(bounds.values())) * 1.05 + 1.0)
     ax.set_xlabel("command-path delay (ms; linear to 10 ms, log beyond)")
     ax.set_ylabel("RMS tracking error (deg)")
     ax.grid(alpha=0.3, which="both")
@@ -136,7 +161,8 @@ def sweep_figure(rows: Sequence[SweepRow], bounds: Mapping[str, float], path: Pa
     strip.set_yticks(range(len(laws)), laws, fontsize=6)
     strip.set_ylim(-0.7, len(laws) - 0.3)
     strip.invert_yaxis()
-    strip.set_ylabel(f"lost\n(|e| > {SimConfig().loss_error_deg:g} deg)", fontsize=7)
+    where = "x offline, o live" if live else ""
+    strip.set_ylabel(f"lost\n(|e| > {SimConfig().loss_error_deg:g} deg)\n{where}", fontsize=7)
     strip.grid(alpha=0.3, axis="x")
-    strip.set_title(title or "Delay tolerance of every law (offline, sin(t), thesis plant)")
-    return _save(fig, path)
+    strip.set_title(title or "Delay tolerance of every law (offline, sin(t), thesis plant)", fontsize=9)
+    return save_figure(fig, path)

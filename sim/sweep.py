@@ -22,9 +22,6 @@ swept delay fails: the law does not track this plant at all within the rule.
 
 from __future__ import annotations
 
-import multiprocessing
-import os
-import signal
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass
 from typing import Literal
@@ -32,6 +29,7 @@ from typing import Literal
 from controller_node.delay_bound import delay_bounds
 from controller_node.registry import PRESETS, controller_names, resolve_gains
 from sim.closed_loop import SimConfig
+from sim.pool import map_ordered
 from sim.scenarios import Conditions, RunSpec, Sensor, run
 
 Profile = Literal["const", "jitter"]
@@ -187,55 +185,12 @@ def run_sweep(
     progress: Callable[[float], None] | None = None,
     runner: Runner = run_case,
 ) -> list[SweepRow]:
-    """Rows in the order of ``cases``, whatever the number of worker processes.
+    """Rows in the order of ``cases``, whatever the number of worker processes (``sim.pool``).
 
-    ``runner`` is the seam for other back-ends (a live runner over real Zenoh runs its cases one at a time).
+    ``runner`` is the seam for other back-ends (the live runner over real Zenoh runs its cases one at
+    a time, in this process: ``workers=1``).
     """
-    if workers < 1:
-        raise ValueError(f"workers must be >= 1, got {workers}")
-    rows: list[SweepRow | None] = [None] * len(cases)
-    done = 0
-
-    def report() -> None:
-        if progress is not None:
-            progress(done / max(len(cases), 1))
-
-    report()
-    if workers == 1 or len(cases) <= 1:
-        for i, case in enumerate(cases):
-            rows[i] = runner(case)
-            done += 1
-            report()
-        return rows  # type: ignore[return-value]
-    # spawn: a fresh interpreter per worker, safe whatever threads (Zenoh's, a test's) the parent has
-    pool = multiprocessing.get_context("spawn").Pool(min(workers, len(cases)), initializer=_ignore_sigint)
-    try:
-        jobs = [(runner, i, case) for i, case in enumerate(cases)]
-        for i, row in pool.imap_unordered(_run_indexed, jobs):  # a worker's exception is raised here
-            rows[i] = row
-            done += 1
-            report()
-        pool.close()
-    except BaseException:
-        pool.terminate()  # Ctrl-C or a failed case: stop the workers now, lose nothing but this sweep
-        raise
-    finally:
-        pool.join()
-    return rows  # type: ignore[return-value]
-
-
-def _run_indexed(job: tuple[Runner, int, SweepCase]) -> tuple[int, SweepRow]:
-    runner, i, case = job
-    return i, runner(case)
-
-
-def _ignore_sigint() -> None:
-    """Workers leave Ctrl-C to the parent, which then terminates them."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-
-
-def default_workers() -> int:
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return map_ordered(runner, cases, workers, progress)
 
 
 def tolerated_delays(rows: Iterable[SweepRow]) -> dict[str, float | None]:

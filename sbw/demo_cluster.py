@@ -1,0 +1,263 @@
+"""The demo's processes as one context: plan them (ports, relays, wheel limits), start them, stop them all.
+
+``sbw demo`` and ``sbw sweep --live`` share it. ``plan_demo`` checks the demo's flags (a bad one is a
+``UsageError`` before any child starts); ``running_demo`` starts the router (routed), the delay relays
+(``sbw.relays``), the nodes and a passive observer, yields them, and on exit closes the observer's
+session and stops every child (``ProcessGroup.stop``), whatever happened inside; ``wait_engaged``
+waits for the loop to close.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, TextIO
+
+from foundation.keys import Keys
+from foundation.zenoh_settings import Ports, ZenohSettings
+from sbw.cli_common import UsageError
+from sbw.launcher import ProcessGroup
+from sbw.relays import NetDelay, RelayPlan
+
+if TYPE_CHECKING:
+    from sbw.observer import Observer
+
+ENGAGE_TIMEOUT_S = 30.0
+RELAY_START_TIMEOUT_S = 30.0  # a relay's port listens once Python and numpy are loaded: seconds on a busy machine
+RECORDER_START_S = 60.0  # the recorder's own start-up (imports, session) on a loaded machine
+RECORDER_STOP_S = 60.0  # it writes what it has queued (a backlog on a loaded machine), then the footer
+
+
+@dataclass(frozen=True)
+class DemoPlan:
+    """Where everything of one demo goes: derived from its flags, checked, nothing started yet."""
+
+    topology: str
+    keys: Keys
+    ports: Ports
+    delay: NetDelay
+    relays: list[RelayPlan]
+    wheel_limits: tuple[float, int]  # (max_command_age_s, remembered_samples)
+    direct: ZenohSettings  # the observer's (and the relays' own sessions') settings
+
+
+@dataclass
+class RunningDemo:
+    observer: Observer
+    group: ProcessGroup
+    secure: bool
+    exit_codes: dict[str, int] = field(default_factory=dict)  # filled once every child has stopped
+
+
+def plan_demo(args: argparse.Namespace) -> DemoPlan:
+    """The demo's plan from its flags (``sbw demo``'s namespace); UsageError for a bad one."""
+    from controller_node.registry import make_params, parse_gains, resolve_gains
+    from handwheel_node.source import parse_profile
+    from sbw.launcher import observer_settings
+    from sbw.relays import plan_relays, through_relays
+
+    if not 1024 <= args.port_base <= 65000:
+        raise UsageError(f"--port-base must be in 1024..65000, got {args.port_base}")
+    record = getattr(args, "record", None)
+    if record is not None and (record.exists() or not record.parent.is_dir()):
+        why = "exists (recordings are never overwritten)" if record.exists() else "is not in a folder"
+        raise UsageError(f"--record {record} {why}")
+    # bad choices are usage errors here, not a dead child later
+    parse_profile(args.profile)
+    make_params(args.controller, resolve_gains(args.controller, args.preset, parse_gains(args.gain)))
+    if args.secure and args.topology == "p2p":
+        raise UsageError("--secure runs through a router (authentication and access control live there): not p2p")
+    topology = "routed" if args.secure else args.topology or "p2p"
+    args.topology = topology
+    ports = Ports(args.port_base, args.router_port)
+    delay = NetDelay(args.net_delay, args.sensor_net_delay, args.reference_net_delay)
+    if args.secure and delay.any:  # the relays' own sessions have no identity in the secured router's policy
+        raise UsageError("--secure and the --*net-delay relays do not combine yet: inject delay unsecured")
+    relays = plan_relays(topology, ports, _relay_port_base(args, ports, delay.any), delay)
+    direct = through_relays("observer", observer_settings(topology, ports), relays)  # type: ignore[arg-type]
+    return DemoPlan(topology, Keys(args.vehicle), ports, delay, relays, _wheel_limits(args, delay), direct)
+
+
+def node_commands(args: argparse.Namespace, wheel_limits: tuple[float, int]) -> dict[str, list[str]]:
+    """The ``sbw`` sub-commands of each node, without Zenoh flags."""
+    common = ["--vehicle", args.vehicle]
+    gains = [item for g in args.gain for item in ("--gain", g)]
+    rt = ["--rt-priority", str(args.rt_priority)]
+    law = ["--controller", args.controller, "--preset", args.preset]
+    age, samples = wheel_limits
+    limits = ["--max-command-age", repr(age), "--remembered-samples", str(samples)]
+    actuator = ["--no-actuator-limits"] if args.no_actuator_limits else []
+    wheel = ["wheel", "--rate", str(args.rate), "--initial-angle", str(args.initial_angle), *limits, *actuator]
+    commands = {
+        "wheel": [*wheel, *rt, *common],
+        "controller": ["controller", *law, *gains, *rt, *common],
+        "handwheel": ["handwheel", "--profile", args.profile, "--rate", str(args.rate), *rt, *common],
+    }
+    if not args.no_console:
+        commands["console"] = ["console", "--port", str(args.console_port), *law, "--profile", args.profile, *common]
+    return commands
+
+
+@contextmanager
+def running_demo(args: argparse.Namespace, plan: DemoPlan, log: TextIO | None = None) -> Iterator[RunningDemo]:
+    """Start the router, the relays, the nodes and the observer; stop them all on exit.
+
+    The children's output and the table of what runs where go to ``log`` (default: stderr).
+    """
+    from foundation.zenoh_io import open_session
+    from sbw.launcher import describe, node_settings, router_settings, wait_for_port
+    from sbw.observer import Observer
+    from sbw.relays import relay_session, through_relays
+    from sbw.secure_config import secure_layout
+
+    out = log or sys.stderr
+    group = ProcessGroup(log=log)
+    recorder = ProcessGroup(log=log)  # stopped after the nodes, so their last lines and statuses are in the file
+    ports = plan.ports
+    with secure_layout(args.secure, plan.keys, ports.router) as secure:
+        running: RunningDemo | None = None
+        try:
+            if plan.topology == "routed":
+                settings = secure.router_settings() if secure else router_settings(ports)
+                rt = ["--rt-priority", str(args.rt_priority)]
+                group.start("router", ["router", *rt, *settings.as_flags()], describe(settings))
+                if not wait_for_port(ports.router):  # clients give up at once on a router not yet listening
+                    raise UsageError(f"the router did not listen on port {ports.router}")
+            observing = secure.node_settings("observer") if secure else plan.direct
+            if args.record is not None:  # before the nodes: it sees them come up
+                recording = secure.node_settings("recorder") if secure else observing
+                child = recorder.start(
+                    "recorder", [*recorder_command(args), *recording.as_flags()], describe(recording)
+                )
+                _wait_for_recording(args.record, child)
+            for relay in plan.relays:  # before the nodes: they connect through them
+                where = f"{relay.client} -> :{relay.listen_port} -> {relay.server} :{relay.target_port}"
+                settings = relay_session(relay, plan.direct)
+                group.start(f"relay-{relay.name}", relay.command(args.vehicle, args.rt_priority, settings), where)
+                if not wait_for_port(relay.listen_port, RELAY_START_TIMEOUT_S):
+                    raise UsageError(f"the {relay.name} relay did not listen on port {relay.listen_port}")
+            for name, command in node_commands(args, plan.wheel_limits).items():
+                if secure:
+                    settings = secure.node_settings(name)
+                else:
+                    settings = through_relays(name, node_settings(plan.topology, name, ports), plan.relays)  # type: ignore[arg-type]
+                group.start(name, [*command, *settings.as_flags()], describe(settings))
+            setup = f"{plan.topology}{', secured' if secure else ''}"
+            print(f"sbw demo ({setup}, {args.controller}, profile {args.profile}):", file=out)
+            print(group.table(), file=out, flush=True)
+            if recorder.children:
+                print(recorder.table(), file=out, flush=True)
+            session = open_session(observing, "observer")
+            try:
+                running = RunningDemo(Observer(session, plan.keys), group, secure is not None)
+                try:
+                    yield running
+                finally:
+                    running.observer.close()
+            finally:
+                session.close()
+        finally:
+            codes = group.stop()
+            codes.update(recorder.stop(timeout_s=RECORDER_STOP_S))
+            if running is not None:
+                running.exit_codes = codes
+
+
+def run_config(args: argparse.Namespace) -> dict[str, str]:
+    """The run's configuration for a recording's ``sbw.run`` metadata (what ``sbw sim replay`` reads back)."""
+    from controller_node.registry import parse_gains, resolve_gains
+
+    return {
+        "recorded_by": "sbw demo --record",
+        "controller": args.controller,
+        "preset": args.preset,
+        "gains": json.dumps(resolve_gains(args.controller, args.preset, parse_gains(args.gain))),
+        "profile": args.profile,
+        # the seam for network-delay injection: a demo flag --net-delay PROFILE is recorded here as given
+        "injected_delay": str(getattr(args, "net_delay", None) or "none"),
+        "topology": args.topology,
+        "secure": str(args.secure).lower(),
+        "rate_hz": str(args.rate),
+        "initial_angle_rad": str(args.initial_angle),
+        "rt_priority": str(args.rt_priority),
+        "console": str(not args.no_console).lower(),
+        "duration_s": "until stopped" if args.duration is None else str(args.duration),
+        "wheel": "sbw wheel defaults: encoder seed 0, stribeck as_written, actuator "
+        + ("without limits (--no-actuator-limits)" if args.no_actuator_limits else "40 Nm and 20000 Nm/s"),
+        "command_line": " ".join(["sbw", *sys.argv[1:]]),
+    }
+
+
+def recorder_command(args: argparse.Namespace) -> list[str]:
+    """``sbw record`` for ``--record``: the run's configuration as metadata, at normal priority.
+
+    Below every node (they run SCHED_FIFO): a recorder must never delay a
+    node's publications (measured before the hand-wheel ran real-time: its
+    commands were dropped under load).
+    """
+    meta = [item for key, value in run_config(args).items() for item in ("--meta", f"{key}={value}")]
+    return ["record", "-o", str(args.record), "--vehicle", args.vehicle, *meta]
+
+
+def _wait_for_recording(path: Path, child: Any) -> None:
+    """The recorder writes the file's header and metadata just before it subscribes."""
+    deadline = time.monotonic() + RECORDER_START_S
+    while not (path.exists() and path.stat().st_size > 0):
+        if child.process.poll() is not None or time.monotonic() > deadline:
+            raise UsageError(f"the recorder did not start writing {path}")
+        time.sleep(0.05)
+
+
+def wait_engaged(demo: RunningDemo, stop: threading.Event, timeout_s: float = ENGAGE_TIMEOUT_S) -> bool:
+    """Wait until the wheel reports the loop engaged: True, or False if ``stop`` was set first.
+
+    UsageError if a child exits or the loop does not close within ``timeout_s``.
+    """
+    deadline = time.monotonic() + timeout_s
+    while not stop.is_set():
+        state = demo.observer.latest_state()
+        if state is not None and state.watchdog == "engaged":
+            return True
+        dead = demo.group.exited()
+        if dead or time.monotonic() > deadline:
+            why = f"{', '.join(c.name for c in dead)} exited" if dead else f"no closed loop after {timeout_s:.0f} s"
+            raise UsageError(f"the demo did not start: {why}")
+        time.sleep(0.05)
+    return False
+
+
+def _relay_port_base(args: argparse.Namespace, ports: Ports, wanted: bool) -> int:
+    """The relays' first port: ``--relay-port-base``, else the first block after the nodes' clear of the router."""
+    from sbw.relays import relay_ports
+
+    taken = {*ports.mesh().values(), *([ports.router] if args.topology == "routed" else [])}
+    if args.relay_port_base is None:
+        base = args.port_base + 4
+        while set(relay_ports(args.topology, base)) & taken:
+            base += 1
+        return base
+    base = args.relay_port_base
+    if wanted and (not 1024 <= base <= 65000 or set(relay_ports(args.topology, base)) & taken):
+        raise UsageError(f"--relay-port-base {base}: needs 1024..65000, clear of the nodes' ports {sorted(taken)}")
+    return base
+
+
+def _wheel_limits(args: argparse.Namespace, delay: NetDelay) -> tuple[float, int]:
+    """The wheel's command-age and sample limits for the largest loop delay this run can see."""
+    from foundation.delay import parse_delay
+    from wheel_node.wheel import limits_for_delay
+
+    models = {path: parse_delay(spec) for path, spec in asdict(delay).items() if spec is not None}  # bad: exit 2
+    largest = sum(models[path].max_delay_s for path in ("command", "sensor") if path in models)
+    if args.max_net_delay is not None:
+        if not 0.0 <= args.max_net_delay < float("inf"):
+            raise UsageError(f"--max-net-delay must be >= 0, got {args.max_net_delay}")
+        largest = args.max_net_delay
+    return limits_for_delay(largest, args.rate)
