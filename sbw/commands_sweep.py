@@ -57,6 +57,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="exact state (default) or encoder + Kalman (--live: always, the live feedback)",
     )
     p.add_argument(
+        "--channel",
+        choices=("latest", "ordered"),
+        default=None,
+        help="latest: a delayed packet overtaken by a newer one is dropped (default); ordered: order-preserving, "
+        "as TCP and the relay (--live: always)",
+    )
+    p.add_argument(
         "--seed", type=int, default=0, metavar="N", help="seed of the jitter and the encoder noise (every row)"
     )
     p.add_argument("--workers", type=int, default=None, metavar="N", help="worker processes (default: every core)")
@@ -89,13 +96,16 @@ def run_sweep_command(args: argparse.Namespace) -> int:
 
         if args.sensor == "exact":
             raise UsageError("--live measures the live feedback, encoder + Kalman: --sensor exact does not apply")
-        duration, sensor, grid = args.duration or LIVE_WINDOW_S, "encoder", LIVE_DEFAULT_DELAYS_S
+        if args.channel == "latest":
+            raise UsageError("--live runs through the order-preserving relay: --channel latest does not apply")
+        duration, sensor, channel, grid = args.duration or LIVE_WINDOW_S, "encoder", "ordered", LIVE_DEFAULT_DELAYS_S
     else:
-        duration, sensor, grid = args.duration or 40.0, args.sensor or "exact", DEFAULT_DELAYS_S
+        duration, sensor, channel = args.duration or 40.0, args.sensor or "exact", args.channel or "latest"
+        grid = DEFAULT_DELAYS_S
     if args.duration is not None and not 0.0 < args.duration < math.inf:
         raise UsageError(f"--duration must be positive, got {args.duration}")
     delays = _delays(args.delays) if args.delays is not None else list(grid)
-    conditions = SweepConditions(args.profile, duration, sensor, args.seed)
+    conditions = SweepConditions(args.profile, duration, sensor, args.seed, channel=channel)
     cases = sweep_cases(laws, delays, conditions)
     rows = _offline(cases, workers, "offline " if args.live else "")
     payload: dict[str, Any] = {**sweep_payload(rows, conditions), "workers": workers}
@@ -235,7 +245,7 @@ def _text(p: dict[str, Any]) -> str:
     width = _width(list(p["tolerated"]))
     lines = [
         f"RMS tracking error (deg) vs {c['profile']} command-path delay, offline, {c['duration_s']:g} s, "
-        f"{c['trajectory']}, {c['sensor']} feedback",
+        f"{c['trajectory']}, {c['sensor']} feedback, {c['channel']} delay line",
         f"(* over {c['tolerance_deg']:g} deg; lost@T: the wheel was lost at T s, {c['loss']})",
         "",
         *_table(rows, lambda r: _cell(r, c["tolerance_deg"])),
@@ -275,7 +285,8 @@ def _live_text(p: dict[str, Any]) -> str:
         "measured loop delay p50 (ms; the wheel's sample -> actuation, injected delay included):",
         *_table(p["rows"], lambda r: "-" if r["loop_delay_p50_ms"] is None else f"{r['loop_delay_p50_ms']:.2f}"),
         "",
-        f"offline, the same cases and window ({c['duration_s']:.3g} s, {c['sensor']} feedback):",
+        f"offline, the same cases and window ({c['duration_s']:.3g} s, {c['sensor']} feedback, "
+        f"{c['channel']} delay line):",
         *_table(p["offline"]["rows"], lambda r: _cell(r, tol)),
         "",
         _rule(c),

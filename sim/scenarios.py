@@ -36,6 +36,7 @@ class Conditions:
     controller_period_s: float = 1e-3
     plant_substeps: int = 4
     delay: str = "none"  # command path, a ``--delay`` spec
+    ordered_network: bool = False  # order-preserving delay lines (TCP, the netdelay relay) instead of latest-wins
     sensor: Sensor = "exact"
     stribeck: str = "as_written"
     initial_angle_rad: float = 0.1
@@ -97,6 +98,7 @@ def build_loop(spec: RunSpec, conditions: Conditions) -> ClosedLoop:
         sensor=encoder,
         estimator=VelocityEstimator(EstimatorParams()) if encoder is not None else None,
         command_delay=parse_delay(conditions.delay, seed=conditions.seed),
+        ordered_network=conditions.ordered_network,
     )
 
 

@@ -12,6 +12,10 @@ Each case runs the thesis plant and disturbances from th(0) = 0.1 rad, th^d = si
           the same delays (common random numbers) and a row does not depend on which process
           ran it: 1 or N workers give identical rows.
 
+The delay line is latest-value-wins (a packet overtaken by a newer one is dropped), or, with
+``channel="ordered"``, order-preserving as TCP and the ``sbw netdelay`` relay are (``sbw sweep
+--live`` sets it beside its live runs); under a constant delay both are the same.
+
 A run stops once the wheel is lost (``SimConfig.stop_on_loss``: |th - th^d| beyond 45 deg, or
 the velocity diverging); its row then carries the metrics up to the loss, ``lost`` and when.
 
@@ -34,6 +38,8 @@ from sim.scenarios import Conditions, RunSpec, Sensor, run
 
 Profile = Literal["const", "jitter"]
 PROFILES: tuple[Profile, ...] = ("const", "jitter")
+Channel = Literal["latest", "ordered"]
+CHANNELS: tuple[Channel, ...] = ("latest", "ordered")
 JITTER_FRACTION = 0.2
 TOLERANCE_DEG = 5.0
 
@@ -72,6 +78,7 @@ class SweepConditions:
     sensor: Sensor = "exact"
     seed: int = 0
     jitter_fraction: float = JITTER_FRACTION
+    channel: Channel = "latest"  # latest-value-wins delay line, or order-preserving (TCP, the relay)
 
     def __post_init__(self) -> None:
         if self.profile not in PROFILES:
@@ -80,6 +87,8 @@ class SweepConditions:
             raise ValueError(f"duration must be positive, got {self.duration_s}")
         if not 0.0 <= self.jitter_fraction < 1.0:
             raise ValueError(f"jitter fraction must be in [0, 1), got {self.jitter_fraction}")
+        if self.channel not in CHANNELS:
+            raise ValueError(f"channel must be one of {', '.join(CHANNELS)}, got {self.channel!r}")
 
     def delay_spec(self, delay_s: float) -> str:
         """The ``--delay`` spec of nominal delay d under this profile (the grammar of ``sbw sim run``)."""
@@ -160,6 +169,7 @@ def run_case(case: SweepCase) -> SweepRow:
         delay=c.delay_spec(case.delay_s),
         sensor=c.sensor,
         seed=c.seed,
+        ordered_network=c.channel == "ordered",
         stop_on_loss=True,
     )
     outcome = run(spec, conditions)
