@@ -10,6 +10,7 @@ Topologies:
 from __future__ import annotations
 
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -63,6 +64,16 @@ def describe(settings: ZenohSettings) -> str:
     return "; ".join(parts)
 
 
+def _normal_scheduling() -> list[str]:
+    """A prefix that starts a child at normal scheduling when this process runs real-time (``sbw sweep --live``
+    watches its loops at SCHED_FIFO): a child inherits the policy, and only the nodes that ask for it
+    (``--rt-priority``) should run real-time."""
+    if not hasattr(os, "sched_getscheduler") or os.sched_getscheduler(0) == os.SCHED_OTHER:
+        return []
+    chrt = shutil.which("chrt")
+    return [chrt, "--other", "0"] if chrt else []
+
+
 @dataclass
 class Child:
     name: str
@@ -82,7 +93,7 @@ class ProcessGroup:
     log: TextIO | None = None
 
     def start(self, name: str, command: Sequence[str], where: str) -> Child:
-        argv = [sys.executable, "-m", "sbw", *command]
+        argv = [*_normal_scheduling(), sys.executable, "-m", "sbw", *command]
         env = {**os.environ, "PYTHONUNBUFFERED": "1"}
         # stdout of a node carries only logs: send it to our stderr, keeping our stdout for --json.
         out, err = (self.log.fileno(), subprocess.STDOUT) if self.log is not None else (sys.stderr.fileno(), None)

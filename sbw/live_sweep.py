@@ -25,9 +25,11 @@ with no injected delay: the ``loop_delay_p50_ms`` column), the relay's schedule,
 from __future__ import annotations
 
 import math
+import os
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import TextIO
 
@@ -50,6 +52,9 @@ WALL_SLACK_S = 20.0
 ENGAGE_TIMEOUT_S = 120.0  # Python, numpy and Zenoh in four processes: long on a busy machine
 PORTS_PER_RUN = 8  # the nodes' 4 ports, then the relays' 4 (p2p)
 POLL_S = 0.1
+# This process watches each run at SCHED_FIFO below the nodes' 50 (the demo's --rt-priority): on a machine whose
+# real-time loops take the CPUs, a normal process may not run for minutes, and a lost wheel would go unnoticed.
+WATCHER_RT_PRIORITY = 40
 
 
 @dataclass(frozen=True, slots=True)
@@ -210,6 +215,37 @@ def run_live_sweep(
     KeyboardInterrupt."""
     rows: list[LiveSweepRow] = []
     lost_laws: set[str] = set()
+    with _real_time(WATCHER_RT_PRIORITY):
+        _run_serially(cases, settings, stop, progress, log, rows, lost_laws)
+    if progress is not None:
+        progress(1.0)
+    return rows
+
+
+@contextmanager
+def _real_time(priority: int) -> Iterator[bool]:
+    """SCHED_FIFO at ``priority`` for this process (and the Zenoh threads it starts) while inside; normal
+    scheduling again on exit. Without permission it stays normal (True: real-time)."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (AttributeError, OSError):
+        yield False
+        return
+    try:
+        yield True
+    finally:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+
+
+def _run_serially(
+    cases: Sequence[SweepCase],
+    settings: LiveSettings,
+    stop: threading.Event,
+    progress: Callable[[float], None] | None,
+    log: TextIO | None,
+    rows: list[LiveSweepRow],
+    lost_laws: set[str],
+) -> None:
     for i, case in enumerate(cases):
         if progress is not None:
             progress(i / len(cases))
@@ -219,9 +255,6 @@ def run_live_sweep(
         rows.append(row)
         if row.lost:
             lost_laws.add(case.label)
-    if progress is not None:
-        progress(1.0)
-    return rows
 
 
 def gaps(live: Sequence[SweepRow], offline: Sequence[SweepRow]) -> dict[str, dict[str, object]]:
