@@ -101,7 +101,11 @@ def artdc_bound_ms(gains: Mapping[str, object]) -> float:
     return delay_bounds(params).artdc_max_delay_s * 1e3
 
 
-def status_markdown(alive: set[str], status: dict[str, NodeStatus], state: WheelState | None, bound_ms: float) -> str:
+def status_markdown(
+    alive: set[str], status: dict[str, NodeStatus], state: WheelState | None, bound_ms: float, injected: str = ""
+) -> str:
+    """The status panel; ``injected`` (``console.delay_control.injected_text``) sits beside the measured delay."""
+
     def mark(node: str) -> str:
         return f"{node} {'●' if node in alive else '○'}"
 
@@ -112,8 +116,9 @@ def status_markdown(alive: set[str], status: dict[str, NodeStatus], state: Wheel
         "**Nodes** " + " · ".join(mark(n) for n in ("wheel", "controller", "handwheel")),
         f"**Watchdog** {state.watchdog if state else '?'} · **law** {controller.state if controller else '?'}",
         f"**Loop** {m.get('rate_hz', 0.0):.0f} Hz · misses {100 * m.get('deadline_miss_ratio', 0.0):.2f} %",
-        f"**Delay** p50 {m.get('loop_delay_p50_ms', 0.0):.2f} ms · p99 {m.get('loop_delay_p99_ms', 0.0):.2f} ms",
-        f"**ARTDC bound** (Lemma 3.3) {bound_ms:.3g} ms"
+        f"**Injected delay** {injected or 'none'}",
+        f"**Loop delay** p50 {m.get('loop_delay_p50_ms', 0.0):.2f} ms · p99 {m.get('loop_delay_p99_ms', 0.0):.2f} ms"
+        f" · **ARTDC bound** (Lemma 3.3) {bound_ms:.3g} ms"
         + (" · exceeded" if m.get("loop_delay_p99_ms", 0.0) > bound_ms else " · within"),
     ]
     if controller and controller.detail:

@@ -5,13 +5,21 @@ depth-1 ring channels polled at the console's rate; node status and liveliness
 arrive through small callbacks; GUI callbacks only record a request. One loop
 at ``rate_hz`` (30 Hz) drains the requests, publishes them over Zenoh to the
 node that owns them (HandwheelSetting on .../handwheel/set, ControllerSelection
-on .../controller/select), and updates the scene, the
-status panel and, at a third of the rate, the plots. A choice the operator
-made is re-sent once a second; the nodes apply it idempotently, so a node
-that restarts picks it up. The view settings (the car's speed, the steering
-ratio) go out as ConsoleView on .../console/view at start, on change and once a
-second, so a recording can draw the car on the path the console showed. The
-console may run on another machine than the nodes.
+on .../controller/select, NetDelaySetting on .../netdelay/<relay>/set), and
+updates the scene, the status panel and, at a third of the rate, the plots. A
+choice of law or reference the operator made is re-sent once a second; the
+nodes apply it idempotently, so a node that restarts picks it up. A delay
+setting restarts its profile's clock, so it is sent once per change, and again
+only to a relay that restarted (its uptime dropped); a profile the relay
+reports that the console did not send (set elsewhere) is shown in the control.
+The view settings (the car's speed, the steering ratio) go out as ConsoleView
+on .../console/view at start, on change and once a second, so a recording can
+draw the car on the path the console showed. The console may run on another
+machine than the nodes.
+
+Network delay (``--net-delay-path PATH=RELAY:DIRECTION``, one per path a relay
+carries; ``console.delay_control``): a profile and a magnitude per path, shown
+disabled with the reason when no relay is given or none reports yet.
 
 Scene (+Z up, the car's frame: x forward, y left): the car body and wheels,
 the front wheels and the rack following the measured pinion angle through the
@@ -36,6 +44,17 @@ import zenoh
 
 from console.bicycle import Bicycle, BicycleParams
 from console.car_geometry import CarGeometry
+from console.delay_control import (
+    DEFAULT_MAX_DELAY_MS,
+    DELAY_CONTROL_PROFILES,
+    DelayPath,
+    control_disabled_reason,
+    delay_choice,
+    delay_spec,
+    injected_text,
+    parse_delay_paths,
+    relay_profiles,
+)
 from console.model import (
     GAIN_SLIDERS,
     LAW_CHOICES,
@@ -52,12 +71,14 @@ from foundation.messages import (
     HandwheelCommand,
     HandwheelSetting,
     MessageError,
+    NetDelaySetting,
     NodeStatus,
     WheelState,
 )
 
 RACK_VISUAL_SCALE = 20.0  # the rack moves i_rc * th = 8 mm per rad: drawn 20x larger
 TRAIL_POINTS = 600
+SETTING_APPLIED_S = 2.0  # a relay reports a new profile within 0.1 s; until this long after a send, wait for it
 RELATIVE_TIME = {"x": {"time": False, "auto": True}, "y": {"auto": True}}  # seconds before now, not dates
 
 
@@ -71,11 +92,12 @@ class Requests:
     law: str | None = None
     gains: dict[str, float] = field(default_factory=dict)
     speed_kmh: float = 30.0
+    delays: set[str] = field(default_factory=set)  # paths whose delay control moved
 
-    def take(self) -> tuple[float | None, str | None, str | None, dict[str, float]]:
+    def take(self) -> tuple[float | None, str | None, str | None, dict[str, float], set[str]]:
         with self.lock:
-            taken = (self.target_deg, self.profile, self.law, self.gains)
-            self.target_deg, self.profile, self.law, self.gains = None, None, None, {}
+            taken = (self.target_deg, self.profile, self.law, self.gains, self.delays)
+            self.target_deg, self.profile, self.law, self.gains, self.delays = None, None, None, {}, set()
         return taken
 
 
@@ -89,6 +111,18 @@ class Selection:
     target_deg: float = 0.0
     law_chosen: bool = False
     reference_chosen: bool = False
+    delays: dict[str, str] = field(default_factory=dict)  # path -> the profile spec the operator chose
+
+
+@dataclass
+class DelayControl:
+    """One path's widgets and the console's record of what it sent."""
+
+    path: DelayPath
+    profile: viser.GuiDropdownHandle
+    magnitude: viser.GuiSliderHandle
+    sent_at: float = -1e9  # monotonic s of the last setting sent
+    relay_uptime_s: float = 0.0  # the relay's uptime in its last status (a drop: it restarted)
 
 
 def torus(major: float, minor: float, n_major: int = 48, n_minor: int = 12) -> tuple[np.ndarray, np.ndarray]:
@@ -205,9 +239,12 @@ class Console:
         selection: Selection,
         bicycle: BicycleParams | None = None,
         rate_hz: float = 30.0,
+        delay_paths: tuple[DelayPath, ...] = (),
+        max_delay_ms: float = DEFAULT_MAX_DELAY_MS,
     ) -> None:
         self.server, self.session, self.keys, self.selection = server, session, keys, selection
         self.rate_hz = rate_hz
+        self.delay_paths, self.max_delay_ms = delay_paths, max_delay_ms
         self.requests = Requests()
         self.bicycle = Bicycle(bicycle)
         self.plots_data = RollingPlots(rate_hz=rate_hz)
@@ -227,6 +264,10 @@ class Console:
         self._setting_pub = session.declare_publisher(keys.handwheel_set, encoding=zenoh.Encoding.APPLICATION_JSON)
         self._view_pub = session.declare_publisher(keys.console_view, encoding=zenoh.Encoding.APPLICATION_JSON)
         self._view_speed_kmh: float | None = None  # the speed last published
+        self._delay_pubs = {  # settings, not control traffic: reliable, never dropped for a newer one
+            relay: session.declare_publisher(keys.netdelay_set(relay), encoding=zenoh.Encoding.APPLICATION_JSON)
+            for relay in sorted({p.relay for p in delay_paths})
+        }
         self._seq = 0
         self._state: WheelState | None = None
         self._command_rad = 0.0
@@ -265,6 +306,7 @@ class Console:
                     handle.on_update(lambda _, name=g.name, h=handle: self._request(gain=(name, h.value)))
                     self.gain_sliders[(controller, g.name)] = handle
         self.law.on_update(lambda _: self._request(law=self.law.value))
+        self._build_delay_gui()
         with gui.add_folder("Status"):
             self.status = gui.add_markdown("waiting for the nodes")
         with gui.add_folder("Plots"):
@@ -286,6 +328,31 @@ class Console:
             self.plot_delay = self._single_plot("loop delay (ms)", "delay", "orange")
         self._show_gains(*LAW_CHOICES[self.selection.law_label], self.selection.gains)
 
+    def _build_delay_gui(self) -> None:
+        """Per delay path a profile and a magnitude; disabled, with the reason, until its relay reports."""
+        gui = self.server.gui
+        self.delay_controls: dict[str, DelayControl] = {}
+        with gui.add_folder("Network delay"):
+            self.delay_note = gui.add_markdown(control_disabled_reason(self.delay_paths, set()))
+            shown = self.delay_paths or (DelayPath("command", "", "up"),)  # no relay: a disabled control
+            for path in shown:
+                name = path.path.capitalize()
+                profile = gui.add_dropdown(f"{name} delay", options=DELAY_CONTROL_PROFILES, disabled=True)
+                magnitude = gui.add_slider(
+                    f"{name} delay (ms)",
+                    min=0.0,
+                    max=self.max_delay_ms,
+                    step=1.0,
+                    initial_value=0.0,
+                    disabled=True,
+                    hint="the largest delay the profile injects (const: the delay; jitter: uniform in [M/2, M])",
+                )
+                if not self.delay_paths:
+                    continue
+                self.delay_controls[path.path] = DelayControl(path, profile, magnitude)
+                profile.on_update(lambda _, p=path.path: self._request(delay=(p, "profile")))
+                magnitude.on_update(lambda _, p=path.path: self._request(delay=(p, "magnitude")))
+
     def _single_plot(self, title: str, label: str, color: str) -> viser.GuiUplotHandle:
         x = np.linspace(-self.plots_data.window_s, 0.0, 2)
         return self.server.gui.add_uplot(
@@ -303,6 +370,7 @@ class Console:
         law: str | None = None,
         gain: tuple[str, float] | None = None,
         speed_kmh: float | None = None,
+        delay: tuple[str, str] | None = None,
     ) -> None:
         if self._syncing:
             return
@@ -317,6 +385,20 @@ class Console:
                 self.requests.gains[gain[0]] = gain[1]
             if speed_kmh is not None:
                 self.requests.speed_kmh = speed_kmh
+            if delay is not None:
+                path, what = delay
+                control = self.delay_controls[path]
+                if what == "magnitude" and control.profile.value == "none":  # dragging the delay up: constant
+                    self._set_quietly(control.profile, "const")
+                self.requests.delays.add(path)
+
+    def _set_quietly(self, handle: viser.GuiInputHandle, value: object) -> None:
+        """Set a widget from the console's side without taking it for an operator's request."""
+        self._syncing = True
+        try:
+            handle.value = value
+        finally:
+            self._syncing = False
 
     def _show_gains(self, controller: str, preset: str, gains: dict[str, float]) -> None:
         """Show the active law's sliders at its gains (the loop thread; suppresses the echo)."""
@@ -390,7 +472,13 @@ class Console:
                 self._command_rad = message.angle_rad
 
     def _apply_requests(self) -> None:
-        target, profile, law, gains = self.requests.take()
+        target, profile, law, gains, delays = self.requests.take()
+        for path in sorted(delays):
+            control = self.delay_controls[path]
+            spec = delay_spec(control.profile.value, control.magnitude.value)
+            if spec != self.selection.delays.get(path, self._reported_delay(control)):  # a setting restarts a profile
+                self.selection.delays[path] = spec
+                self._publish_delay(control)
         sel = self.selection
         if law is not None:
             sel.law_label, sel.gains, sel.law_chosen = law, {}, True
@@ -408,9 +496,7 @@ class Console:
         if target is not None:
             sel.target_deg, sel.profile, sel.reference_chosen = target, "manual", True
             if self.profile.value != "manual":
-                self._syncing = True
-                self.profile.value = "manual"
-                self._syncing = False
+                self._set_quietly(self.profile, "manual")
             self._publish_setting()
 
     def _resend(self) -> None:
@@ -419,6 +505,18 @@ class Console:
             self._publish_selection()
         if self.selection.reference_chosen:
             self._publish_setting()
+
+    def _reported_delay(self, control: DelayControl) -> str | None:
+        """The profile the path's relay last reported, or None."""
+        with self._lock:
+            relay = self._status.get(control.path.node)
+        return relay_profiles(relay).get(control.path.direction) if relay else None
+
+    def _publish_delay(self, control: DelayControl) -> None:
+        seq, stamp = self._stamp()
+        fields = control.path.setting_fields(self.selection.delays[control.path.path])
+        self._delay_pubs[control.path.relay].put(NetDelaySetting(seq=seq, stamp_ns=stamp, **fields).encode())
+        control.sent_at = time.monotonic()
 
     def _stamp(self) -> tuple[int, int]:
         self._seq += 1
@@ -462,10 +560,34 @@ class Console:
             status, alive = dict(self._status), set(self._alive)
         controller, preset = LAW_CHOICES[self.selection.law_label]
         gains = resolve_gains(controller, preset, self.selection.gains) if controller in ("artdc", "arolc") else {}
-        self.status.content = status_markdown(alive, status, self._state, artdc_bound_ms(gains))
+        injected = injected_text(self.delay_paths, status, alive)
+        self.status.content = status_markdown(alive, status, self._state, artdc_bound_ms(gains), injected)
+        self._update_delay_controls(status, alive, time.monotonic())
+
+    def _update_delay_controls(self, status: dict[str, NodeStatus], alive: set[str], now: float) -> None:
+        """Enable a path's control once its relay reports, and show the profile it reports (the operator's,
+        once applied, or one set elsewhere); re-send the operator's to a relay that restarted."""
+        self.delay_note.content = control_disabled_reason(self.delay_paths, alive)
+        for path, control in self.delay_controls.items():
+            relay = status.get(control.path.node) if control.path.node in alive else None
+            control.profile.disabled = control.magnitude.disabled = relay is None
+            if relay is None:
+                continue
+            restarted, control.relay_uptime_s = relay.uptime_s < control.relay_uptime_s, relay.uptime_s
+            reported = relay_profiles(relay).get(control.path.direction)
+            chosen = self.selection.delays.get(path)
+            if restarted and chosen is not None:  # a relay back from a restart: give it the operator's choice
+                self._publish_delay(control)
+            elif reported and reported != chosen and now - control.sent_at >= SETTING_APPLIED_S:
+                self.selection.delays[path] = reported  # set elsewhere (its command line, sbw netdelay): show it
+                choice = delay_choice(reported)
+                if choice is not None:
+                    self._set_quietly(control.profile, choice[0])
+                    self._set_quietly(control.magnitude, min(choice[1], self.max_delay_ms))
 
     def close(self) -> None:
-        for entity in (self._state_in, self._command_in, self._status_sub, self._alive_sub, self._view_pub):
+        entities = (self._state_in, self._command_in, self._status_sub, self._alive_sub, self._view_pub)
+        for entity in (*entities, *self._delay_pubs.values()):
             entity.undeclare()  # type: ignore[attr-defined]
 
 
@@ -481,6 +603,9 @@ def run(args: argparse.Namespace, stop: threading.Event) -> int:
     from foundation.zenoh_settings import ZenohSettings
 
     selection = Selection(law_label(args.controller, args.preset), {}, args.profile)  # ValueError: usage error
+    delay_paths = parse_delay_paths(args.net_delay_path)
+    if not 0.0 < args.max_net_delay_ms < float("inf"):
+        raise ValueError(f"--max-net-delay-ms must be positive, got {args.max_net_delay_ms}")
     server = viser.ViserServer(host=args.host, port=args.port, verbose=False)
     try:
         if server.get_port() != args.port:
@@ -494,6 +619,8 @@ def run(args: argparse.Namespace, stop: threading.Event) -> int:
                 selection,
                 BicycleParams(steering_ratio=args.steering_ratio),
                 rate_hz=args.rate,
+                delay_paths=delay_paths,
+                max_delay_ms=args.max_net_delay_ms,
             )
             io.log(f"open http://{args.host}:{server.get_port()}/")
             try:

@@ -8,7 +8,11 @@ is stopped within 2 s either way, and every Zenoh session is closed.
 ``--net-delay`` (command path), ``--sensor-net-delay`` and
 ``--reference-net-delay`` put ``sbw netdelay`` relays on the links that carry
 those paths (``sbw.relays``), and size the wheel's command-age and sample
-limits for the largest loop delay the profiles can make.
+limits for the largest loop delay the profiles can make. With the console,
+the command path always gets a relay (at ``none`` unless ``--net-delay`` is
+given; ``--no-console-relay`` leaves it out): the console's delay control
+changes the profiles of every path with a relay, up to ``CONSOLE_MAX_DELAY_S``
+(or ``--max-net-delay``), and the wheel's limits cover that range.
 ``--record FILE`` records the whole run to MCAP: an ``sbw record`` child started
 before the nodes and stopped after them, with the run's configuration as the
 file's ``sbw.run`` metadata.
@@ -30,6 +34,7 @@ from sbw.cli_common import UsageError, emit
 from sbw.commands_nodes import CONTROLLERS, PROFILE_HELP, add_gain_arg, add_rt_priority_arg
 
 ENGAGE_TIMEOUT_S = 30.0
+CONSOLE_MAX_DELAY_S = 0.3  # the console's delay slider ends here (or at the profiles' largest, if larger)
 RELAY_START_TIMEOUT_S = 30.0  # a relay's port listens once Python and numpy are loaded: seconds on a busy machine
 RECORDER_START_S = 60.0  # the recorder's own start-up (imports, session) on a loaded machine
 RECORDER_STOP_S = 60.0  # it writes what it has queued (a backlog on a loaded machine), then the footer
@@ -52,6 +57,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--console-port", type=int, default=8080, help="port of the browser console (default 8080)")
     p.add_argument("--no-console", action="store_true", help="do not start the browser console")
     p.add_argument("--record", type=Path, default=None, metavar="FILE.mcap", help="record the run to an MCAP file")
+    p.add_argument(
+        "--no-console-relay",
+        action="store_true",
+        help="no relay on the command path for the console's delay control unless --net-delay is given "
+        "(the control is shown disabled; the loop skips the relay's ~0.07 ms)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object (with --duration)")
     g = p.add_argument_group("network delay (a relay on the link that carries the path; none given: no relay)")
     g.add_argument("--net-delay", metavar="PROFILE", help=f"command path, controller -> wheel: {DELAY_HELP}")
@@ -70,8 +81,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(handler=run_demo)
 
 
-def node_commands(args: argparse.Namespace, wheel_limits: tuple[float, int]) -> dict[str, list[str]]:
-    """The ``sbw`` sub-commands of each node, without Zenoh flags."""
+def node_commands(
+    args: argparse.Namespace, wheel_limits: tuple[float, int], delay_control: tuple[list[str], float] = ([], 0.0)
+) -> dict[str, list[str]]:
+    """The ``sbw`` sub-commands of each node, without Zenoh flags; ``delay_control``: the console's delay
+    paths (``PATH=RELAY:DIRECTION``) and its slider's end in s."""
     common = ["--vehicle", args.vehicle]
     gains = [item for g in args.gain for item in ("--gain", g)]
     rt = ["--rt-priority", str(args.rt_priority)]
@@ -84,7 +98,19 @@ def node_commands(args: argparse.Namespace, wheel_limits: tuple[float, int]) -> 
         "handwheel": ["handwheel", "--profile", args.profile, "--rate", str(args.rate), *rt, *common],
     }
     if not args.no_console:
-        commands["console"] = ["console", "--port", str(args.console_port), *law, "--profile", args.profile, *common]
+        paths, max_s = delay_control
+        control = [item for path in paths for item in ("--net-delay-path", path)]
+        control += ["--max-net-delay-ms", repr(round(max_s * 1e3, 3))] if paths else []
+        commands["console"] = [
+            "console",
+            "--port",
+            str(args.console_port),
+            *law,
+            "--profile",
+            args.profile,
+            *control,
+            *common,
+        ]
     return commands
 
 
@@ -148,7 +174,7 @@ def run_demo(args: argparse.Namespace) -> int:
         wait_for_port,
     )
     from sbw.observer import Observer
-    from sbw.relays import NetDelay, plan_relays, relay_session, through_relays
+    from sbw.relays import delay_paths, demo_delay, plan_relays, relay_session, through_relays
     from sbw.secure_config import secure_layout
 
     if args.duration is not None and args.duration <= 0.0:
@@ -168,11 +194,13 @@ def run_demo(args: argparse.Namespace) -> int:
     args.topology = "routed" if args.secure else args.topology or "p2p"
     keys = Keys(args.vehicle)
     ports = Ports(args.port_base, args.router_port)
-    delay = NetDelay(args.net_delay, args.sensor_net_delay, args.reference_net_delay)
+    console_relay = not (args.no_console or args.no_console_relay or args.secure)
+    delay = demo_delay(args.net_delay, args.sensor_net_delay, args.reference_net_delay, console_relay)
     if args.secure and delay.any:  # the relays' own sessions have no identity in the secured router's policy
         raise UsageError("--secure and the --*net-delay relays do not combine yet: inject delay unsecured")
     relays = plan_relays(args.topology, ports, _relay_port_base(args, ports, delay.any), delay)
-    wheel_limits = _wheel_limits(args, delay)
+    controlled = [] if args.no_console else delay_paths(relays, delay)
+    control_max_s, wheel_limits = _wheel_limits(args, delay, controlled)
     direct = through_relays("observer", observer_settings(args.topology, ports), relays)
     group = ProcessGroup()
     recorder = ProcessGroup()  # stopped after the nodes, so their last lines and statuses are in the file
@@ -197,7 +225,7 @@ def run_demo(args: argparse.Namespace) -> int:
                 group.start(f"relay-{plan.name}", plan.command(args.vehicle, args.rt_priority, settings), where)
                 if not wait_for_port(plan.listen_port, RELAY_START_TIMEOUT_S):
                     raise UsageError(f"the {plan.name} relay did not listen on port {plan.listen_port}")
-            for name, command in node_commands(args, wheel_limits).items():
+            for name, command in node_commands(args, wheel_limits, (controlled, control_max_s)).items():
                 if secure:
                     settings = secure.node_settings(name)
                 else:
@@ -260,18 +288,25 @@ def _relay_port_base(args: argparse.Namespace, ports: Any, wanted: bool) -> int:
     return base
 
 
-def _wheel_limits(args: argparse.Namespace, delay: Any) -> tuple[float, int]:
-    """The wheel's command-age and sample limits for the largest loop delay this run can see."""
+def _wheel_limits(args: argparse.Namespace, delay: Any, controlled: list[str]) -> tuple[float, tuple[float, int]]:
+    """The console's delay-slider end (s), and the wheel's command-age and sample limits for the largest loop
+    delay this run can see: the profiles', or the slider's end on each loop path the console controls."""
     from foundation.delay import parse_delay
     from wheel_node.wheel import limits_for_delay
 
+    loop_paths = ("command", "sensor")
     models = {path: parse_delay(spec) for path, spec in asdict(delay).items() if spec is not None}  # bad: exit 2
-    largest = sum(models[path].max_delay_s for path in ("command", "sensor") if path in models)
+    largest = sum(models[path].max_delay_s for path in loop_paths if path in models)
+    control_max_s = max([CONSOLE_MAX_DELAY_S, *(m.max_delay_s for m in models.values())])
+    if controlled:
+        largest = max(largest, control_max_s * sum(p.partition("=")[0] in loop_paths for p in controlled))
     if args.max_net_delay is not None:
         if not 0.0 <= args.max_net_delay < float("inf"):
             raise UsageError(f"--max-net-delay must be >= 0, got {args.max_net_delay}")
-        largest = args.max_net_delay
-    return limits_for_delay(largest, args.rate)
+        if controlled and args.max_net_delay == 0.0:
+            raise UsageError("--max-net-delay 0 leaves the console's delay control no range (or --no-console-relay)")
+        largest = control_max_s = args.max_net_delay
+    return control_max_s, limits_for_delay(largest, args.rate)
 
 
 def _supervise(args: argparse.Namespace, observer: Any, group: Any, stop: threading.Event) -> dict[str, Any] | None:

@@ -76,6 +76,20 @@ def console_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--profile", default="sine", help="the profile the hand-wheel node starts with")
     p.add_argument("--steering-ratio", type=float, default=12.0, help="pinion : road-wheel angle (default 12)")
     p.add_argument("--rate", type=float, default=30.0, help="browser update rate in Hz (default 30)")
+    p.add_argument(
+        "--net-delay-path",
+        action="append",
+        default=[],
+        metavar="PATH=RELAY:DIRECTION",
+        help="a loop path a running sbw netdelay relay carries, for the console's delay control "
+        "(command=wheel:up; repeat per path; none: the control is shown disabled)",
+    )
+    p.add_argument(
+        "--max-net-delay-ms",
+        type=float,
+        default=300.0,
+        help="the delay control's largest magnitude, ms (default 300; sbw demo sets the wheel's covered range)",
+    )
 
 
 NODES: dict[str, tuple[str, Callable[[argparse.ArgumentParser], None], str]] = {

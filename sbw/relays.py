@@ -67,6 +67,12 @@ class RelayPlan:
     down: str  # server -> client
     client_port: int | None = None  # p2p: the client's own listening port (the server must not dial it)
     zenoh_port: int | None = None  # p2p: where the relay's own Zenoh session listens
+    up_path: str = ""  # the delay path each direction carries (command, sensor, reference; "": none)
+    down_path: str = ""
+
+    def paths(self) -> dict[str, str]:
+        """Delay path -> the direction that carries it."""
+        return {path: d for d, path in (("up", self.up_path), ("down", self.down_path)) if path}
 
     def command(self, vehicle: str, rt_priority: int, settings: ZenohSettings) -> list[str]:
         """The ``sbw netdelay`` sub-command of this relay."""
@@ -90,6 +96,12 @@ class RelayPlan:
         ]
 
 
+def demo_delay(command: str | None, sensor: str | None, reference: str | None, console_relay: bool) -> NetDelay:
+    """The demo's profiles per path; with ``console_relay`` the command path gets a relay ("none") for the
+    console's delay control even when no profile is given."""
+    return NetDelay("none" if console_relay and command is None else command, sensor, reference)
+
+
 def plan_relays(topology: str, ports: Ports, relay_port_base: int, delay: NetDelay) -> list[RelayPlan]:
     """The relays a run needs: one on the wheel's link if a command or sensor profile is given, one on the
     hand-wheel's if a reference profile is."""
@@ -99,17 +111,30 @@ def plan_relays(topology: str, ports: Ports, relay_port_base: int, delay: NetDel
         command, sensor = delay.command or none, delay.sensor or none
         if topology == "p2p":  # the controller dials the wheel: up is the command path
             wheel = RelayPlan("wheel", "controller", "wheel", relay_port_base, ports.of("wheel"), command, sensor)
-            plans.append(replace(wheel, client_port=ports.of("controller"), zenoh_port=relay_port_base + 2))
+            wheel = replace(wheel, client_port=ports.of("controller"), zenoh_port=relay_port_base + 2)
+            plans.append(replace(wheel, up_path="command", down_path="sensor"))
         else:  # the wheel dials the router: up is the sensor path
-            plans.append(RelayPlan("wheel", "wheel", "router", relay_port_base, ports.router, sensor, command))
+            wheel = RelayPlan("wheel", "wheel", "router", relay_port_base, ports.router, sensor, command)
+            plans.append(replace(wheel, up_path="sensor", down_path="command"))
     if delay.reference is not None:
         reference, base = delay.reference, relay_port_base + 1
         if topology == "p2p":
             hand = RelayPlan("handwheel", "handwheel", "controller", base, ports.of("controller"), reference, none)
-            plans.append(replace(hand, client_port=ports.of("handwheel"), zenoh_port=relay_port_base + 3))
+            hand = replace(hand, client_port=ports.of("handwheel"), zenoh_port=relay_port_base + 3)
         else:
-            plans.append(RelayPlan("handwheel", "handwheel", "router", base, ports.router, reference, none))
+            hand = RelayPlan("handwheel", "handwheel", "router", base, ports.router, reference, none)
+        plans.append(replace(hand, up_path="reference"))
     return plans
+
+
+def delay_paths(relays: Sequence[RelayPlan], delay: NetDelay) -> list[str]:
+    """``PATH=RELAY:DIRECTION`` of every path given a profile (the console's ``--net-delay-path``)."""
+    return [
+        f"{path}={plan.name}:{direction}"
+        for plan in relays
+        for path, direction in plan.paths().items()
+        if getattr(delay, path) is not None
+    ]
 
 
 def relay_ports(topology: str, relay_port_base: int) -> list[int]:

@@ -83,22 +83,27 @@ class Window:
 class LiveDemo:
     """``sbw demo`` (no --duration) with relays, an observer on its mesh, and a publisher of settings."""
 
-    def __init__(self, topology: str, ports, tmp_path, extra: list[str]) -> None:
+    def __init__(
+        self, topology: str, ports, tmp_path, extra: list[str], law: list[str], console_port: int | None = None
+    ) -> None:
+        """``console_port``: with the console there (and its command-path relay), else ``--no-console``."""
         from foundation.keys import Keys
         from sbw.launcher import observer_settings
-        from sbw.relays import NetDelay, plan_relays, through_relays
+        from sbw.relays import demo_delay, plan_relays, through_relays
 
         self.topology = topology
         self.relay_base = find_free_ports(4)[0]
         self.vehicle = unique_vehicle()
         self.keys = Keys(self.vehicle)
         args = ["--topology", topology, "--port-base", str(ports.base), "--router-port", str(ports.router)]
-        args += ["--relay-port-base", str(self.relay_base), "--vehicle", self.vehicle, "--no-console", *LAW, *extra]
+        console = ["--no-console"] if console_port is None else ["--console-port", str(console_port)]
+        args += ["--relay-port-base", str(self.relay_base), "--vehicle", self.vehicle, *console, *law, *extra]
         self.session = self.observer = None
         self.publishers: dict[str, object] = {}
         self._seq = 0
         flag = dict(zip(extra[::2], extra[1::2], strict=True))
-        delay = NetDelay(flag.get("--net-delay"), flag.get("--sensor-net-delay"), flag.get("--reference-net-delay"))
+        paths = (flag.get(f"--{path}net-delay") for path in ("", "sensor-", "reference-"))
+        delay = demo_delay(*paths, console_relay=console_port is not None)
         self._relays = plan_relays(topology, ports, self.relay_base, delay)
         self._observer_settings = through_relays("observer", observer_settings(topology, ports), self._relays)
         self._router_port = ports.router if topology == "routed" else None
@@ -163,8 +168,8 @@ class LiveDemo:
     def relay_status(self, relay: str, predicate=lambda s: True, timeout_s: float = 10.0):
         return self.node_status(f"netdelay-{relay}", predicate, timeout_s)
 
-    def window(self, spec: str, settle_s: float) -> Window:
-        """Loop delays of the commands answering the samples stamped in the next WINDOW_S after ``settle_s``.
+    def window(self, spec: str, settle_s: float, window_s: float = WINDOW_S) -> Window:
+        """Loop delays of the commands answering the samples stamped in the next ``window_s`` after ``settle_s``.
 
         Selected by the samples' stamps (the wheel's monotonic clock, this host's), not by when this
         process heard of them: on a loaded machine its Zenoh callbacks may lag the loop by seconds.
@@ -174,8 +179,8 @@ class LiveDemo:
         time.sleep(settle_s)
         self.observer.clear()
         start_ns = time.monotonic_ns()
-        end_ns = start_ns + round(WINDOW_S * 1e9)
-        time.sleep(WINDOW_S)
+        end_ns = start_ns + round(window_s * 1e9)
+        time.sleep(window_s)
         deadline = time.monotonic() + 15.0
         while True:
             states = engaged(self.observer.snapshot().states)
@@ -212,8 +217,8 @@ class LiveDemo:
 def live_demo(ports, tmp_path):
     demos: list[LiveDemo] = []
 
-    def start(topology: str, extra: list[str]) -> LiveDemo:
-        demos.append(LiveDemo(topology, ports, tmp_path, extra))
+    def start(topology: str, extra: list[str], law: list[str] = LAW, console_port: int | None = None) -> LiveDemo:
+        demos.append(LiveDemo(topology, ports, tmp_path, extra, law, console_port))
         demos[-1].connect()  # after the append: a failure here still stops the demo
         return demos[-1]
 
