@@ -2,6 +2,9 @@
 deploy/README.md tells a user (``sbw router -c deploy/router.json5``, every node ``-c deploy/client.json5``
 with the router's address), joined by veth pairs on a bridge; the test observes from the root namespace.
 
+One run adds a fifth host between the wheel and the router running ``sbw netdelay``, as README.md's
+"between machines" recipe says; its profile is changed over Zenoh from the root namespace.
+
 Needs root (CI is root); skips with the reason otherwise. Every namespace and link is removed afterwards,
 also when the test fails.
 """
@@ -16,6 +19,7 @@ import time
 
 import pytest
 
+from foundation.messages import NetDelaySetting
 from foundation.zenoh_settings import ROUTER_PORT, ZenohSettings
 from sbw.evaluation import engaged, live_run
 from sbw.launcher import wait_for_port
@@ -30,30 +34,51 @@ NODE_ARGS = {
     "handwheel": ["handwheel", "--profile", "sine"],
 }
 LOOPBACK_BOUND_DEG = 1.0  # what tests/test_distributed_loop.py asks of the routed loop on loopback
+RELAY_PORT = 7460  # README.md's between-machines recipe
+
+
+def made_hosts(names: tuple[str, ...]):
+    why = unavailable()
+    if why:
+        pytest.skip(why)
+    with Hosts(names) as made:
+        yield made
+    assert not made.leftovers(), f"namespaces or links left behind: {made.leftovers()}"
 
 
 @pytest.fixture
 def hosts():
-    why = unavailable()
-    if why:
-        pytest.skip(why)
-    with Hosts(HOSTS) as made:
-        yield made
-    assert not made.leftovers(), f"namespaces or links left behind: {made.leftovers()}"
+    yield from made_hosts(HOSTS)
+
+
+@pytest.fixture
+def hosts_with_relay():
+    yield from made_hosts((*HOSTS, "relay"))
 
 
 def client_flags(router: str) -> list[str]:
     return ["-c", "deploy/client.json5", "--cfg", f"connect/endpoints:{json.dumps([router])}"]
 
 
-def start_on_separate_hosts(hosts: Hosts, cluster, node_args: dict[str, list[str]] = NODE_ARGS):
-    """Router and nodes each in its host's namespace, as deploy/README.md says; an observer from the root one."""
+def start_on_separate_hosts(
+    hosts: Hosts, cluster, node_args: dict[str, list[str]] = NODE_ARGS, relay: tuple[str, ...] | None = None
+):
+    """Router and nodes each in its host's namespace, as deploy/README.md says; an observer from the root one.
+    ``relay`` (the relay's profile flags): ``sbw netdelay`` on the relay host, the wheel's only link to the router."""
     router = f"tcp/{hosts.address('router')}:{ROUTER_PORT}"
     cluster.spawn("router", ["router", "-c", "deploy/router.json5"], prefix=hosts.exec_prefix("router"))
     assert wait_for_port(ROUTER_PORT, 20.0, host=hosts.address("router")), cluster.logs()
+    wheel_router = router
+    if relay is not None:
+        target = f"{hosts.address('router')}:{ROUTER_PORT}"
+        command = ["netdelay", "--listen", f"0.0.0.0:{RELAY_PORT}", "--target", target, *relay, "--name", "wheel"]
+        command += ["--vehicle", cluster.vehicle, *client_flags(router)]
+        cluster.spawn("relay", command, prefix=hosts.exec_prefix("relay"))
+        assert wait_for_port(RELAY_PORT, 30.0, host=hosts.address("relay")), cluster.logs()
+        wheel_router = f"tcp/{hosts.address('relay')}:{RELAY_PORT}"
     observer = cluster.observer(settings=ZenohSettings(mode="client", connect=(router,), no_multicast_scouting=True))
     for name, args in node_args.items():
-        command = [*args, "--vehicle", cluster.vehicle, *client_flags(router)]
+        command = [*args, "--vehicle", cluster.vehicle, *client_flags(wheel_router if name == "wheel" else router)]
         cluster.spawn(name, command, prefix=hosts.exec_prefix(name))
     cluster.wait_engaged(observer)
     time.sleep(1.0)
@@ -79,6 +104,36 @@ def test_router_and_nodes_on_separate_hosts_track_as_on_loopback(hosts, cluster)
     assert summary["rms_error_deg"] < LOOPBACK_BOUND_DEG, summary
     assert summary["samples"] > 2000, summary
     assert {"wheel", "controller", "handwheel"} <= observer.alive()
+
+
+RELAY_DELAY_MS = 20.0
+
+
+def test_a_relay_on_its_own_host_delays_the_wheels_link(hosts_with_relay, cluster):
+    """The wheel on one host dials the relay on another, which forwards to the router on a third; the command
+    path (the relay's down direction: router -> wheel) is delayed at runtime by a setting over Zenoh."""
+    hosts = hosts_with_relay
+    tuned = {**NODE_ARGS, "controller": ["controller", "--controller", "artdc", "--preset", "tuned"]}  # holds 20 ms
+    observer = start_on_separate_hosts(hosts, cluster, tuned, relay=("--up", "none", "--down", "none"))
+    baseline = measure(cluster, observer, 2.0, "artdc")["loop_delay_ms"]["p50"]
+    publisher = cluster.publisher(observer.session, cluster.keys.netdelay_set("wheel"))
+    spec = f"const:{RELAY_DELAY_MS / 1e3:g}"
+    publisher.put(NetDelaySetting(seq=1, stamp_ns=time.monotonic_ns(), down=spec).encode())
+    status = cluster.wait_status(observer, "netdelay-wheel", lambda s: f"down={spec}" in s.detail, 10.0)
+    assert status is not None, f"the relay did not report the new profile\n{cluster.logs()}"
+    time.sleep(1.0)  # past the step's transient
+    delayed = measure(cluster, observer, 3.0, "artdc")
+    relay = observer.status("netdelay-wheel")
+    p50 = delayed["loop_delay_ms"]["p50"]
+    print(
+        f"\nrelay host {hosts.address('relay')} between wheel {hosts.address('wheel')} and router "
+        f"{hosts.address('router')}: loop delay p50 {baseline:.3f} ms at none, {p50:.3f} ms at {spec} "
+        f"(RMS error {delayed['rms_error_deg']:.2f} deg); relay bytes up {relay.counters['up.bytes']:.0f}, "
+        f"down {relay.counters['down.bytes']:.0f}, down delay {relay.metrics['down.delay_ms']:.2f} ms"
+    )
+    assert relay.counters["up.bytes"] > 0 and relay.counters["down.bytes"] > 0  # the wheel's traffic went through it
+    assert relay.metrics["down.delay_ms"] >= RELAY_DELAY_MS
+    assert abs(p50 - baseline - RELAY_DELAY_MS) <= 1.0, (p50, baseline)
 
 
 def netem_missing() -> str | None:

@@ -372,3 +372,32 @@ def test_demo_json_states_the_injected_profiles_and_the_wheel_limits(ports, demo
     assert result["loop_delay_ms"]["p50"] >= 300.0  # 300 ms and beyond work: the wheel accepts these commands
     assert result["node_status"]["netdelay-wheel"]["metrics"]["up.delay_ms"] == pytest.approx(300.0)
     assert result["node_status"]["wheel"]["counters"]["rejected_too_old"] == 0
+
+
+# ARTDC (tuned) under a constant 20 ms on the command path, through the relay, from engagement on, over one
+# period of the reference sin(t) (2 pi s: the RMS does not depend on the phase). Offline (the
+# same law, plant, encoder + Kalman and the wheel node's actuator limits, 40 Nm and 20 kNm/s, under the
+# 20.9 ms loop delay measured live, ordered channel), the tuned law holds but its adaptive gain gamma1
+# winds up: the per-period RMS error grows from 2.5 deg to a plateau of 9.0-9.8 deg over 60 s, never above
+# 9.8. Live, the first period after engagement measured 6.2, 7.0, 7.6 and 7.7 deg (load 17-26 on 2 cores).
+# The bound is that plateau, rounded up: the tuned law stays within it; ARTDC as written does not (offline
+# 16-35 deg over its first periods, then it loses the wheel; live 22 deg in the same window). PID at its
+# default gains stays within it too (offline 6.9 deg over 20 s): the bound tells holding from losing.
+ARTDC_TUNED_20MS_RMS_DEG = 10.0
+REFERENCE_PERIOD_S = 2 * np.pi
+
+
+@pytest.mark.zenoh
+@pytest.mark.slow
+@pytest.mark.parametrize(("preset", "holds"), [("tuned", True), ("", False)], ids=["tuned", "as-written"])
+def test_artdc_under_20_ms_of_command_delay(live_demo, preset, holds):
+    law = ["--controller", "artdc", "--preset", preset]
+    demo = live_demo("p2p", ["--net-delay", "const:0.02"], law=law)
+    demo.wait_engaged()
+    window = demo.window("const:0.02", 0.0, REFERENCE_PERIOD_S)
+    print(
+        f"\nARTDC {preset or 'as written'} under const:0.02: RMS error {window.rms_error_deg:.2f} deg over "
+        f"{REFERENCE_PERIOD_S:.2f} s ({len(window)} commands), loop delay p50 {window.p50:.3f} ms"
+    )
+    assert window.p50 >= 20.0  # the delay was there
+    assert (window.rms_error_deg <= ARTDC_TUNED_20MS_RMS_DEG) == holds, window.rms_error_deg
