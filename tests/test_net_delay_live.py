@@ -401,3 +401,55 @@ def test_artdc_under_20_ms_of_command_delay(live_demo, preset, holds):
     )
     assert window.p50 >= 20.0  # the delay was there
     assert (window.rms_error_deg <= ARTDC_TUNED_20MS_RMS_DEG) == holds, window.rms_error_deg
+
+
+@pytest.mark.zenoh
+@pytest.mark.slow
+def test_the_consoles_delay_control_sets_the_relay_and_the_loop_delay_follows(live_demo):
+    """The console's own code path without a browser: its widgets' callbacks (as a page's input fires them),
+    its loop publishing the NetDelaySetting, the relay applying it, the status panel reporting it."""
+    import threading
+
+    import viser
+
+    from console.delay_control import DelayPath
+    from console.model import law_label
+    from console.node import Console, Selection
+
+    demo = live_demo("p2p", ["--net-delay", "none"])
+    demo.wait_engaged()
+    baseline = demo.window("none", 0.0)
+    server = viser.ViserServer(host="127.0.0.1", port=find_free_ports(1)[0], verbose=False)
+    stop = threading.Event()
+    console = Console(
+        server,
+        demo.session,
+        demo.keys,
+        Selection(law_label("pid"), {}, "sine"),
+        delay_paths=(DelayPath("command", "wheel", "up"),),
+    )
+    loop = threading.Thread(target=console.run, args=(stop,), daemon=True)
+    loop.start()
+    try:
+        control = console.delay_controls["command"]
+        deadline = time.monotonic() + 15.0
+        while control.profile.disabled and time.monotonic() < deadline:  # enabled once the relay reports
+            time.sleep(0.1)
+        assert not control.profile.disabled, console.delay_note.content
+        control.magnitude.value = 20.0  # dragged up from none: the console makes it constant
+        assert control.profile.value == "const"
+        status = demo.relay_status("wheel", lambda s: s.detail.startswith("up=const:0.02 down=none"))
+        window = demo.window("const:0.02", SETTLE_S)
+        deadline = time.monotonic() + 10.0
+        while "command const 20 ms" not in console.status.content and time.monotonic() < deadline:
+            time.sleep(0.1)
+        shown = console.status.content
+    finally:
+        stop.set()
+        loop.join(10.0)
+        console.close()
+        server.stop()
+    print(f"\nconsole handler: p50 {baseline.p50:.3f} ms at none, {window.p50:.3f} ms at const:0.02; {status.detail}")
+    assert "**Injected delay** command const 20 ms" in shown, shown
+    assert status.counters["up.profile_changes"] == 1  # one change, no re-sends (each would restart the profile)
+    assert abs(window.p50 - (20.0 + baseline.p50)) <= 1.5, (window.p50, baseline.p50)
