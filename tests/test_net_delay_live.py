@@ -20,6 +20,11 @@ which holds 100 ms of command delay offline; each window's RMS error shows it
 held the wheel. Traffic provably goes through the relays: the delay shows up,
 and their byte counters grow at the loop's rate. A malformed setting and a bad
 profile are rejected, counted and change nothing.
+
+Also: ARTDC (tuned) under a constant 20 ms holds an RMS error bound that ARTDC
+as written exceeds (the bound's derivation is beside it), and the console's
+delay control, driven through its own handlers, sets the relay and the
+measured loop delay follows.
 """
 
 from __future__ import annotations
