@@ -8,7 +8,12 @@ is stopped within 2 s either way, and every Zenoh session is closed.
 ``--net-delay`` (command path), ``--sensor-net-delay`` and
 ``--reference-net-delay`` put ``sbw netdelay`` relays on the links that carry
 those paths (``sbw.relays``), and size the wheel's command-age and sample
-limits for the largest loop delay the profiles can make.
+limits for the largest loop delay the profiles can make. With the console,
+the command path always gets a relay (at ``none`` unless ``--net-delay`` is
+given; ``--no-console-relay`` leaves it out): the console's delay control
+changes the profiles of every path with a relay, up to
+``sbw.demo_cluster.CONSOLE_MAX_DELAY_S`` (or ``--max-net-delay``), and the
+wheel's limits cover that range.
 
 ``--record FILE`` records the whole run to MCAP: an ``sbw record`` child started
 before the nodes and stopped after them, with the run's configuration as the
@@ -49,6 +54,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_rt_priority_arg(p, default=50)
     p.add_argument("--console-port", type=int, default=8080, help="port of the browser console (default 8080)")
     p.add_argument("--no-console", action="store_true", help="do not start the browser console")
+    p.add_argument(
+        "--no-console-relay",
+        action="store_true",
+        help="no relay on the command path for the console's delay control unless --net-delay is given "
+        "(the control is shown disabled; the loop skips the relay's ~0.07 ms)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object (with --duration)")
     p.add_argument("--record", type=Path, default=None, metavar="FILE.mcap", help="record the run to an MCAP file")
     g = p.add_argument_group("network delay (a relay on the link that carries the path; none given: no relay)")

@@ -30,6 +30,7 @@ if TYPE_CHECKING:
     from sbw.observer import Observer
 
 ENGAGE_TIMEOUT_S = 30.0
+CONSOLE_MAX_DELAY_S = 0.3  # the console's delay slider ends here (or at the profiles' largest, if larger)
 RELAY_START_TIMEOUT_S = 30.0  # a relay's port listens once Python and numpy are loaded: seconds on a busy machine
 RECORDER_START_S = 60.0  # the recorder's own start-up (imports, session) on a loaded machine
 RECORDER_STOP_S = 60.0  # it writes what it has queued (a backlog on a loaded machine), then the footer
@@ -46,6 +47,7 @@ class DemoPlan:
     relays: list[RelayPlan]
     wheel_limits: tuple[float, int]  # (max_command_age_s, remembered_samples)
     direct: ZenohSettings  # the observer's (and the relays' own sessions') settings
+    delay_control: tuple[list[str], float] = ([], 0.0)  # the console's paths (PATH=RELAY:DIRECTION), slider end s
 
 
 @dataclass
@@ -61,7 +63,7 @@ def plan_demo(args: argparse.Namespace) -> DemoPlan:
     from controller_node.registry import make_params, parse_gains, resolve_gains
     from handwheel_node.source import parse_profile
     from sbw.launcher import observer_settings
-    from sbw.relays import plan_relays, through_relays
+    from sbw.relays import delay_paths, demo_delay, plan_relays, through_relays
 
     if not 1024 <= args.port_base <= 65000:
         raise UsageError(f"--port-base must be in 1024..65000, got {args.port_base}")
@@ -77,16 +79,24 @@ def plan_demo(args: argparse.Namespace) -> DemoPlan:
     topology = "routed" if args.secure else args.topology or "p2p"
     args.topology = topology
     ports = Ports(args.port_base, args.router_port)
-    delay = NetDelay(args.net_delay, args.sensor_net_delay, args.reference_net_delay)
+    console_relay = not (args.no_console or getattr(args, "no_console_relay", False) or args.secure)
+    delay = demo_delay(args.net_delay, args.sensor_net_delay, args.reference_net_delay, console_relay)
     if args.secure and delay.any:  # the relays' own sessions have no identity in the secured router's policy
         raise UsageError("--secure and the --*net-delay relays do not combine yet: inject delay unsecured")
     relays = plan_relays(topology, ports, _relay_port_base(args, ports, delay.any), delay)
     direct = through_relays("observer", observer_settings(topology, ports), relays)  # type: ignore[arg-type]
-    return DemoPlan(topology, Keys(args.vehicle), ports, delay, relays, _wheel_limits(args, delay), direct)
+    controlled = [] if args.no_console else delay_paths(relays, delay)
+    control_max_s, wheel_limits = _wheel_limits(args, delay, controlled)
+    return DemoPlan(
+        topology, Keys(args.vehicle), ports, delay, relays, wheel_limits, direct, (controlled, control_max_s)
+    )
 
 
-def node_commands(args: argparse.Namespace, wheel_limits: tuple[float, int]) -> dict[str, list[str]]:
-    """The ``sbw`` sub-commands of each node, without Zenoh flags."""
+def node_commands(
+    args: argparse.Namespace, wheel_limits: tuple[float, int], delay_control: tuple[list[str], float] = ([], 0.0)
+) -> dict[str, list[str]]:
+    """The ``sbw`` sub-commands of each node, without Zenoh flags; ``delay_control``: the console's delay
+    paths (``PATH=RELAY:DIRECTION``) and its slider's end in s."""
     common = ["--vehicle", args.vehicle]
     gains = [item for g in args.gain for item in ("--gain", g)]
     rt = ["--rt-priority", str(args.rt_priority)]
@@ -101,7 +111,11 @@ def node_commands(args: argparse.Namespace, wheel_limits: tuple[float, int]) -> 
         "handwheel": ["handwheel", "--profile", args.profile, "--rate", str(args.rate), *rt, *common],
     }
     if not args.no_console:
-        commands["console"] = ["console", "--port", str(args.console_port), *law, "--profile", args.profile, *common]
+        paths, max_s = delay_control
+        control = [item for path in paths for item in ("--net-delay-path", path)]
+        control += ["--max-net-delay-ms", repr(round(max_s * 1e3, 3))] if paths else []
+        console = ["console", "--port", str(args.console_port), *law, "--profile", args.profile]
+        commands["console"] = [*console, *control, *common]
     return commands
 
 
@@ -143,7 +157,7 @@ def running_demo(args: argparse.Namespace, plan: DemoPlan, log: TextIO | None = 
                 group.start(f"relay-{relay.name}", relay.command(args.vehicle, args.rt_priority, settings), where)
                 if not wait_for_port(relay.listen_port, RELAY_START_TIMEOUT_S):
                     raise UsageError(f"the {relay.name} relay did not listen on port {relay.listen_port}")
-            for name, command in node_commands(args, plan.wheel_limits).items():
+            for name, command in node_commands(args, plan.wheel_limits, plan.delay_control).items():
                 if secure:
                     settings = secure.node_settings(name)
                 else:
@@ -249,15 +263,22 @@ def _relay_port_base(args: argparse.Namespace, ports: Ports, wanted: bool) -> in
     return base
 
 
-def _wheel_limits(args: argparse.Namespace, delay: NetDelay) -> tuple[float, int]:
-    """The wheel's command-age and sample limits for the largest loop delay this run can see."""
+def _wheel_limits(args: argparse.Namespace, delay: NetDelay, controlled: list[str]) -> tuple[float, tuple[float, int]]:
+    """The console's delay-slider end (s), and the wheel's command-age and sample limits for the largest loop
+    delay this run can see: the profiles', or the slider's end on each loop path the console controls."""
     from foundation.delay import parse_delay
     from wheel_node.wheel import limits_for_delay
 
+    loop_paths = ("command", "sensor")
     models = {path: parse_delay(spec) for path, spec in asdict(delay).items() if spec is not None}  # bad: exit 2
-    largest = sum(models[path].max_delay_s for path in ("command", "sensor") if path in models)
+    largest = sum(models[path].max_delay_s for path in loop_paths if path in models)
+    control_max_s = max([CONSOLE_MAX_DELAY_S, *(m.max_delay_s for m in models.values())])
+    if controlled:
+        largest = max(largest, control_max_s * sum(p.partition("=")[0] in loop_paths for p in controlled))
     if args.max_net_delay is not None:
         if not 0.0 <= args.max_net_delay < float("inf"):
             raise UsageError(f"--max-net-delay must be >= 0, got {args.max_net_delay}")
-        largest = args.max_net_delay
-    return limits_for_delay(largest, args.rate)
+        if controlled and args.max_net_delay == 0.0:
+            raise UsageError("--max-net-delay 0 leaves the console's delay control no range (or --no-console-relay)")
+        largest = control_max_s = args.max_net_delay
+    return control_max_s, limits_for_delay(largest, args.rate)

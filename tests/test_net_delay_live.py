@@ -20,6 +20,11 @@ which holds 100 ms of command delay offline; each window's RMS error shows it
 held the wheel. Traffic provably goes through the relays: the delay shows up,
 and their byte counters grow at the loop's rate. A malformed setting and a bad
 profile are rejected, counted and change nothing.
+
+Also: ARTDC (tuned) under a constant 20 ms holds an RMS error bound that ARTDC
+as written exceeds (the bound's derivation is beside it), and the console's
+delay control, driven through its own handlers, sets the relay and the
+measured loop delay follows.
 """
 
 from __future__ import annotations
@@ -83,22 +88,27 @@ class Window:
 class LiveDemo:
     """``sbw demo`` (no --duration) with relays, an observer on its mesh, and a publisher of settings."""
 
-    def __init__(self, topology: str, ports, tmp_path, extra: list[str]) -> None:
+    def __init__(
+        self, topology: str, ports, tmp_path, extra: list[str], law: list[str], console_port: int | None = None
+    ) -> None:
+        """``console_port``: with the console there (and its command-path relay), else ``--no-console``."""
         from foundation.keys import Keys
         from sbw.launcher import observer_settings
-        from sbw.relays import NetDelay, plan_relays, through_relays
+        from sbw.relays import demo_delay, plan_relays, through_relays
 
         self.topology = topology
         self.relay_base = find_free_ports(4)[0]
         self.vehicle = unique_vehicle()
         self.keys = Keys(self.vehicle)
         args = ["--topology", topology, "--port-base", str(ports.base), "--router-port", str(ports.router)]
-        args += ["--relay-port-base", str(self.relay_base), "--vehicle", self.vehicle, "--no-console", *LAW, *extra]
+        console = ["--no-console"] if console_port is None else ["--console-port", str(console_port)]
+        args += ["--relay-port-base", str(self.relay_base), "--vehicle", self.vehicle, *console, *law, *extra]
         self.session = self.observer = None
         self.publishers: dict[str, object] = {}
         self._seq = 0
         flag = dict(zip(extra[::2], extra[1::2], strict=True))
-        delay = NetDelay(flag.get("--net-delay"), flag.get("--sensor-net-delay"), flag.get("--reference-net-delay"))
+        paths = (flag.get(f"--{path}net-delay") for path in ("", "sensor-", "reference-"))
+        delay = demo_delay(*paths, console_relay=console_port is not None)
         self._relays = plan_relays(topology, ports, self.relay_base, delay)
         self._observer_settings = through_relays("observer", observer_settings(topology, ports), self._relays)
         self._router_port = ports.router if topology == "routed" else None
@@ -163,8 +173,8 @@ class LiveDemo:
     def relay_status(self, relay: str, predicate=lambda s: True, timeout_s: float = 10.0):
         return self.node_status(f"netdelay-{relay}", predicate, timeout_s)
 
-    def window(self, spec: str, settle_s: float) -> Window:
-        """Loop delays of the commands answering the samples stamped in the next WINDOW_S after ``settle_s``.
+    def window(self, spec: str, settle_s: float, window_s: float = WINDOW_S) -> Window:
+        """Loop delays of the commands answering the samples stamped in the next ``window_s`` after ``settle_s``.
 
         Selected by the samples' stamps (the wheel's monotonic clock, this host's), not by when this
         process heard of them: on a loaded machine its Zenoh callbacks may lag the loop by seconds.
@@ -174,8 +184,8 @@ class LiveDemo:
         time.sleep(settle_s)
         self.observer.clear()
         start_ns = time.monotonic_ns()
-        end_ns = start_ns + round(WINDOW_S * 1e9)
-        time.sleep(WINDOW_S)
+        end_ns = start_ns + round(window_s * 1e9)
+        time.sleep(window_s)
         deadline = time.monotonic() + 15.0
         while True:
             states = engaged(self.observer.snapshot().states)
@@ -212,8 +222,8 @@ class LiveDemo:
 def live_demo(ports, tmp_path):
     demos: list[LiveDemo] = []
 
-    def start(topology: str, extra: list[str]) -> LiveDemo:
-        demos.append(LiveDemo(topology, ports, tmp_path, extra))
+    def start(topology: str, extra: list[str], law: list[str] = LAW, console_port: int | None = None) -> LiveDemo:
+        demos.append(LiveDemo(topology, ports, tmp_path, extra, law, console_port))
         demos[-1].connect()  # after the append: a failure here still stops the demo
         return demos[-1]
 
@@ -367,3 +377,84 @@ def test_demo_json_states_the_injected_profiles_and_the_wheel_limits(ports, demo
     assert result["loop_delay_ms"]["p50"] >= 300.0  # 300 ms and beyond work: the wheel accepts these commands
     assert result["node_status"]["netdelay-wheel"]["metrics"]["up.delay_ms"] == pytest.approx(300.0)
     assert result["node_status"]["wheel"]["counters"]["rejected_too_old"] == 0
+
+
+# ARTDC (tuned) under a constant 20 ms on the command path, through the relay, from engagement on, over one
+# period of the reference sin(t) (2 pi s: the RMS does not depend on the phase). Offline (the
+# same law, plant, encoder + Kalman and the wheel node's actuator limits, 40 Nm and 20 kNm/s, under the
+# 20.9 ms loop delay measured live, ordered channel), the tuned law holds but its adaptive gain gamma1
+# winds up: the per-period RMS error grows from 2.5 deg to a plateau of 9.0-9.8 deg over 60 s, never above
+# 9.8. Live, the first period after engagement measured 6.2, 7.0, 7.6 and 7.7 deg (load 17-26 on 2 cores).
+# The bound is that plateau, rounded up: the tuned law stays within it; ARTDC as written does not (offline
+# 16-35 deg over its first periods, then it loses the wheel; live 22 deg in the same window). PID at its
+# default gains stays within it too (offline 6.9 deg over 20 s): the bound tells holding from losing.
+ARTDC_TUNED_20MS_RMS_DEG = 10.0
+REFERENCE_PERIOD_S = 2 * np.pi
+
+
+@pytest.mark.zenoh
+@pytest.mark.slow
+@pytest.mark.parametrize(("preset", "holds"), [("tuned", True), ("", False)], ids=["tuned", "as-written"])
+def test_artdc_under_20_ms_of_command_delay(live_demo, preset, holds):
+    law = ["--controller", "artdc", "--preset", preset]
+    demo = live_demo("p2p", ["--net-delay", "const:0.02"], law=law)
+    demo.wait_engaged()
+    window = demo.window("const:0.02", 0.0, REFERENCE_PERIOD_S)
+    print(
+        f"\nARTDC {preset or 'as written'} under const:0.02: RMS error {window.rms_error_deg:.2f} deg over "
+        f"{REFERENCE_PERIOD_S:.2f} s ({len(window)} commands), loop delay p50 {window.p50:.3f} ms"
+    )
+    assert window.p50 >= 20.0  # the delay was there
+    assert (window.rms_error_deg <= ARTDC_TUNED_20MS_RMS_DEG) == holds, window.rms_error_deg
+
+
+@pytest.mark.zenoh
+@pytest.mark.slow
+def test_the_consoles_delay_control_sets_the_relay_and_the_loop_delay_follows(live_demo):
+    """The console's own code path without a browser: its widgets' callbacks (as a page's input fires them),
+    its loop publishing the NetDelaySetting, the relay applying it, the status panel reporting it."""
+    import threading
+
+    import viser
+
+    from console.delay_control import DelayPath
+    from console.model import law_label
+    from console.node import Console, Selection
+
+    demo = live_demo("p2p", ["--net-delay", "none"])
+    demo.wait_engaged()
+    baseline = demo.window("none", 0.0)
+    server = viser.ViserServer(host="127.0.0.1", port=find_free_ports(1)[0], verbose=False)
+    stop = threading.Event()
+    console = Console(
+        server,
+        demo.session,
+        demo.keys,
+        Selection(law_label("pid"), {}, "sine"),
+        delay_paths=(DelayPath("command", "wheel", "up"),),
+    )
+    loop = threading.Thread(target=console.run, args=(stop,), daemon=True)
+    loop.start()
+    try:
+        control = console.delay_controls["command"]
+        deadline = time.monotonic() + 15.0
+        while control.profile.disabled and time.monotonic() < deadline:  # enabled once the relay reports
+            time.sleep(0.1)
+        assert not control.profile.disabled, console.delay_note.content
+        control.magnitude.value = 20.0  # dragged up from none: the console makes it constant
+        assert control.profile.value == "const"
+        status = demo.relay_status("wheel", lambda s: s.detail.startswith("up=const:0.02 down=none"))
+        window = demo.window("const:0.02", SETTLE_S)
+        deadline = time.monotonic() + 10.0
+        while "command const 20 ms" not in console.status.content and time.monotonic() < deadline:
+            time.sleep(0.1)
+        shown = console.status.content
+    finally:
+        stop.set()
+        loop.join(10.0)
+        console.close()
+        server.stop()
+    print(f"\nconsole handler: p50 {baseline.p50:.3f} ms at none, {window.p50:.3f} ms at const:0.02; {status.detail}")
+    assert "**Injected delay** command const 20 ms" in shown, shown
+    assert status.counters["up.profile_changes"] == 1  # one change, no re-sends (each would restart the profile)
+    assert abs(window.p50 - (20.0 + baseline.p50)) <= 1.5, (window.p50, baseline.p50)
