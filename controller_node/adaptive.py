@@ -9,14 +9,17 @@
 Inputs: measured angle and velocity, reference angle and velocity (the law uses
 no model and no reference acceleration). The gains are integrated with forward
 Euler at the controller period, after the torque of the step is computed.
+The equations are the kernel ``adaptive_step`` (see ``controller_node.base``).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 from controller_node.base import ControlLaw, sat, tracking_error
-from foundation.signals import Measurement, Reference
+from foundation.jit import njit
 
 
 @dataclass(frozen=True, slots=True)
@@ -37,28 +40,52 @@ class AdaptiveParams:
                 raise ValueError(f"adaptive: {name} must be positive, got {getattr(self, name)}")
 
 
+@njit
+def adaptive_step(
+    params: np.ndarray,
+    state: np.ndarray,
+    angle: float,
+    velocity: float,
+    ref_angle: float,
+    ref_velocity: float,
+    ref_acceleration: float,
+    dt: float,
+) -> tuple[float, float]:
+    """params = [lambda, gamma, alpha0, alpha1, epsilon], state = [K0, K1]."""
+    lambda_, gamma, alpha0, alpha1, epsilon = params[0], params[1], params[2], params[3], params[4]
+    k0, k1 = state[0], state[1]
+    e, e_dot, xi_norm = tracking_error(angle, velocity, ref_angle, ref_velocity)
+    r = e_dot + lambda_ * e  # eq. (r)
+    rho = k0 + k1 * xi_norm  # eq. (rho)
+    torque = -gamma * r - e - rho * sat(r, epsilon)  # eq. (input rob)
+    abs_r = abs(r)
+    state[0] = k0 + dt * (abs_r - alpha0 * k0)  # eq. (hat_k_0)
+    state[1] = k1 + dt * (abs_r * xi_norm - alpha1 * k1)  # eq. (hat_k_1)
+    return torque, r
+
+
 class AdaptiveController(ControlLaw):
     name = "adaptive"
+    law_id = 0
+    GAINS = ("K0", "K1")
+    kernel = staticmethod(adaptive_step)
 
     def __init__(self, params: AdaptiveParams | None = None, torque_limit_nm: float | None = None) -> None:
         super().__init__(torque_limit_nm)
         self.params = params or AdaptiveParams()
-        self.reset()
+        self.setup()
 
-    def reset(self) -> None:
-        self.k0 = self.params.k0_initial
-        self.k1 = self.params.k1_initial
-
-    def gains(self) -> dict[str, float]:
-        return {"K0": self.k0, "K1": self.k1}
-
-    def _law(self, measurement: Measurement, reference: Reference, dt: float) -> tuple[float, float]:
+    def pack(self) -> list[float]:
         p = self.params
-        e, e_dot, xi_norm = tracking_error(measurement, reference)
-        r = e_dot + p.lambda_ * e  # eq. (r)
-        rho = self.k0 + self.k1 * xi_norm  # eq. (rho)
-        torque = -p.gamma * r - e - rho * sat(r, p.epsilon)  # eq. (input rob)
-        abs_r = abs(r)
-        self.k0 += dt * (abs_r - p.alpha0 * self.k0)  # eq. (hat_k_0)
-        self.k1 += dt * (abs_r * xi_norm - p.alpha1 * self.k1)  # eq. (hat_k_1)
-        return torque, r
+        return [p.lambda_, p.gamma, p.alpha0, p.alpha1, p.epsilon]
+
+    def initial_state(self) -> list[float]:
+        return [self.params.k0_initial, self.params.k1_initial]
+
+    @property
+    def k0(self) -> float:
+        return float(self.state[0])
+
+    @property
+    def k1(self) -> float:
+        return float(self.state[1])

@@ -41,10 +41,13 @@ eps_k = max(eps, (1 + |g_bar|) P3 zeta (2 dt + h_bar)), i.e. k (2 dt + h_bar) <=
 using only design quantities. Without it a growing zeta turns the switching
 term into a relay oscillating through the delay, and the adaptation, which
 grows with |s|, runs away with it.
+
+The equations are the kernel ``artdc_step`` (see ``controller_node.base``).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 from typing import Literal
 
@@ -52,7 +55,7 @@ import numpy as np
 
 from controller_node.base import ControlLaw, sat, tracking_error
 from controller_node.delay_bound import lyapunov_p
-from foundation.signals import Measurement, Reference
+from foundation.jit import njit
 
 Precedence = Literal["decrease", "increase"]
 
@@ -113,89 +116,136 @@ TUNED_OVERRIDES: dict[str, float | str] = {
 }
 
 
+# Layout of the kernel's vectors (``ArtdcController.pack`` / ``initial_state``).
+(P2, P3, OMEGA, INERTIA_NOM, DAMPING_NOM, ZETA_SCALE, LAYER_PER_ZETA, EPSILON, LAYER_DELAY) = range(9)
+(DELTA, BETA_MIN, RHO_MIN, VARSIGMA, ALPHA0, ALPHA1, ALPHA2, GAMMA_MIN) = range(9, 17)
+STATE_DEPENDENT, RAZUMIKHIN, DECREASE_WINS, PROJECT = range(17, 21)
+GAMMA0, GAMMA1, GAMMA2, BETA, RHO, S_PREV, HAS_S_PREV = range(7)
+
+
+@njit
+def artdc_step(
+    params: np.ndarray,
+    state: np.ndarray,
+    angle: float,
+    velocity: float,
+    ref_angle: float,
+    ref_velocity: float,
+    ref_acceleration: float,
+    dt: float,
+) -> tuple[float, float]:
+    """The law and one Euler step of its gains; layout of params and state: the index names above."""
+    p2, p3 = params[P2], params[P3]
+    gamma0, gamma1, gamma2, beta, rho = state[GAMMA0], state[GAMMA1], state[GAMMA2], state[BETA], state[RHO]
+    e, e_dot, xi = tracking_error(angle, velocity, ref_angle, ref_velocity)
+    s = p3 * e_dot + p2 * e  # eq. (s)
+    s_dot = 0.0 if state[HAS_S_PREV] == 0.0 else (s - state[S_PREV]) / dt
+    state[S_PREV], state[HAS_S_PREV] = s, 1.0
+    c = gamma0 + gamma2 + gamma1 * xi  # eq. (c)
+    zeta = params[ZETA_SCALE] * (c + beta + rho)  # eq. (delta u2)
+    epsilon = params[EPSILON]
+    if not math.isnan(params[LAYER_DELAY]):
+        epsilon = max(epsilon, params[LAYER_PER_ZETA] * zeta * (2.0 * dt + params[LAYER_DELAY]))
+    du = -zeta * sat(s, epsilon)  # eq. (delta u21)
+    u_hat = ref_acceleration - params[OMEGA] * e_dot  # eq. (aux2)
+    f_hat = -params[DAMPING_NOM] * velocity / params[INERTIA_NOM]
+    torque = params[INERTIA_NOM] * (u_hat + du - f_hat)  # eq. (input1)
+    artdc_adapt(params, state, s, s_dot, xi, dt)
+    return torque, s
+
+
+@njit
+def artdc_adapt(params: np.ndarray, state: np.ndarray, s: float, s_dot: float, xi: float, dt: float) -> None:
+    gamma_min, beta_min, rho_min = params[GAMMA_MIN], params[BETA_MIN], params[RHO_MIN]
+    state_dependent, razumikhin = params[STATE_DEPENDENT] != 0.0, params[RAZUMIKHIN] != 0.0
+    abs_s = abs(s)
+    growing = s * s_dot > 0.0
+    if razumikhin and params[DECREASE_WINS] != 0.0:
+        growing = growing and state[BETA] > beta_min and state[RHO] > rho_min
+    # eq. (alpha0), j = 0
+    rate0 = params[ALPHA0] * abs_s
+    state[GAMMA0] += dt * (rate0 if growing or state[GAMMA0] <= gamma_min else -rate0)
+    if state_dependent:
+        # eq. (alpha0), j = 1
+        rate1 = params[ALPHA1] * xi * abs_s
+        state[GAMMA1] += dt * (rate1 if growing or state[GAMMA1] <= gamma_min else -rate1)
+        # eq. (alpha1)
+        if growing or state[GAMMA2] <= gamma_min:
+            state[GAMMA2] += dt * params[ALPHA2] * xi * abs_s
+        else:
+            state[GAMMA2] -= dt * params[VARSIGMA] * params[ALPHA2] * xi**3
+    if razumikhin:
+        # eq. (beta1)
+        beta, rho = state[BETA], state[RHO]
+        state[BETA] += dt * (-1.0 / beta if beta > beta_min else params[DELTA])
+        state[RHO] += dt * (-abs_s / rho if rho > rho_min else params[DELTA] * abs_s)
+    if params[PROJECT] != 0.0:
+        # clip each gain to its floor: the discrete counterpart of eq. (bound)
+        state[GAMMA0] = max(state[GAMMA0], gamma_min)
+        if state_dependent:
+            state[GAMMA1] = max(state[GAMMA1], gamma_min)
+            state[GAMMA2] = max(state[GAMMA2], gamma_min)
+        if razumikhin:
+            state[BETA] = max(state[BETA], beta_min)
+            state[RHO] = max(state[RHO], rho_min)
+
+
 class ArtdcController(ControlLaw):
     name = "artdc"
+    law_id = 3
+    GAINS = ("gamma0", "gamma1", "gamma2", "beta", "rho")
+    kernel = staticmethod(artdc_step)
 
     def __init__(self, params: ArtdcParams | None = None, torque_limit_nm: float | None = None) -> None:
         super().__init__(torque_limit_nm)
         self.params = params or ArtdcParams()
         p = lyapunov_p(self.params.k, self.params.omega, self.params.q_diag * np.eye(2))
         self.p2, self.p3 = float(p[0, 1]), float(p[1, 1])
-        self._zeta_scale = 1.0 / (1.0 - abs(self.params.g_bar))
-        self._layer_per_zeta = (1.0 + abs(self.params.g_bar)) * self.p3
-        self.reset()
+        self.setup()
 
-    def reset(self) -> None:
+    def pack(self) -> list[float]:
         p = self.params
-        self.gamma0 = p.gamma_initial
-        self.gamma1 = p.gamma_initial if p.state_dependent else 0.0
-        self.gamma2 = p.gamma_initial if p.state_dependent else 0.0
-        self.beta = p.beta_initial if p.razumikhin else 0.0
-        self.rho = p.rho_initial if p.razumikhin else 0.0
-        self._s_prev: float | None = None
+        layer = math.nan if p.layer_delay_s is None else p.layer_delay_s
+        flags = (p.state_dependent, p.razumikhin, p.precedence == "decrease", p.project_to_floor)
+        return [
+            self.p2,
+            self.p3,
+            p.omega,
+            p.inertia_nominal_kgm2,
+            p.damping_nominal_nms,
+            1.0 / (1.0 - abs(p.g_bar)),  # zeta = (c + beta + rho) / (1 - |g_bar|)
+            (1.0 + abs(p.g_bar)) * self.p3,  # layer width per unit zeta and second
+            p.epsilon,
+            layer,
+            p.delta,
+            p.beta_min,
+            p.rho_min,
+            p.varsigma,
+            p.alpha0,
+            p.alpha1,
+            p.alpha2,
+            p.gamma_min,
+            *(1.0 if flag else 0.0 for flag in flags),
+        ]
 
-    def gains(self) -> dict[str, float]:
-        return {"gamma0": self.gamma0, "gamma1": self.gamma1, "gamma2": self.gamma2, "beta": self.beta, "rho": self.rho}
-
-    def _law(self, measurement: Measurement, reference: Reference, dt: float) -> tuple[float, float]:
+    def initial_state(self) -> list[float]:
         p = self.params
-        e, e_dot, xi = tracking_error(measurement, reference)
-        s = self.p3 * e_dot + self.p2 * e  # eq. (s)
-        s_dot = 0.0 if self._s_prev is None else (s - self._s_prev) / dt
-        self._s_prev = s
-        c = self.gamma0 + self.gamma2 + self.gamma1 * xi  # eq. (c)
-        zeta = self._zeta_scale * (c + self.beta + self.rho)  # eq. (delta u2)
-        epsilon = p.epsilon
-        if p.layer_delay_s is not None:
-            epsilon = max(epsilon, self._layer_per_zeta * zeta * (2.0 * dt + p.layer_delay_s))
-        du = -zeta * sat(s, epsilon)  # eq. (delta u21)
-        u_hat = reference.acceleration - p.omega * e_dot  # eq. (aux2)
-        f_hat = -p.damping_nominal_nms * measurement.velocity / p.inertia_nominal_kgm2
-        torque = p.inertia_nominal_kgm2 * (u_hat + du - f_hat)  # eq. (input1)
-        self._adapt(s, s_dot, xi, dt)
-        return torque, s
+        gamma12 = p.gamma_initial if p.state_dependent else 0.0
+        beta = p.beta_initial if p.razumikhin else 0.0
+        rho = p.rho_initial if p.razumikhin else 0.0
+        return [p.gamma_initial, gamma12, gamma12, beta, rho, 0.0, 0.0]
 
-    def _adapt(self, s: float, s_dot: float, xi: float, dt: float) -> None:
-        p = self.params
-        abs_s = abs(s)
-        growing = s * s_dot > 0.0
-        if p.razumikhin and p.precedence == "decrease":
-            growing = growing and self.beta > p.beta_min and self.rho > p.rho_min
-        # eq. (alpha0), j = 0
-        rate0 = p.alpha0 * abs_s
-        self.gamma0 += dt * (rate0 if growing or self.gamma0 <= p.gamma_min else -rate0)
-        if p.state_dependent:
-            # eq. (alpha0), j = 1
-            rate1 = p.alpha1 * xi * abs_s
-            self.gamma1 += dt * (rate1 if growing or self.gamma1 <= p.gamma_min else -rate1)
-            # eq. (alpha1)
-            if growing or self.gamma2 <= p.gamma_min:
-                self.gamma2 += dt * p.alpha2 * xi * abs_s
-            else:
-                self.gamma2 -= dt * p.varsigma * p.alpha2 * xi**3
-        if p.razumikhin:
-            # eq. (beta1)
-            self.beta += dt * (-1.0 / self.beta if self.beta > p.beta_min else p.delta)
-            self.rho += dt * (-abs_s / self.rho if self.rho > p.rho_min else p.delta * abs_s)
-        if p.project_to_floor:
-            self._project()
-
-    def _project(self) -> None:
-        """Clip each gain to its floor: the discrete counterpart of eq. (bound)."""
-        p = self.params
-        self.gamma0 = max(self.gamma0, p.gamma_min)
-        if p.state_dependent:
-            self.gamma1 = max(self.gamma1, p.gamma_min)
-            self.gamma2 = max(self.gamma2, p.gamma_min)
-        if p.razumikhin:
-            self.beta = max(self.beta, p.beta_min)
-            self.rho = max(self.rho, p.rho_min)
+    gamma0 = property(lambda self: float(self.state[GAMMA0]))
+    gamma1 = property(lambda self: float(self.state[GAMMA1]))
+    gamma2 = property(lambda self: float(self.state[GAMMA2]))
+    beta = property(lambda self: float(self.state[BETA]))
+    rho = property(lambda self: float(self.state[RHO]))
 
 
 class ArolcController(ArtdcController):
     """Thesis chapter 3 Scenario 1: ARTDC with gamma1 = gamma2 = beta = rho = 0 (AROLC)."""
 
-    name = "arolc"
+    name = "arolc"  # the same kernel (law_id) as ARTDC, with its Scenario 1 params
 
     def __init__(self, params: ArtdcParams | None = None, torque_limit_nm: float | None = None) -> None:
         scenario_1 = replace(params or ArtdcParams(), state_dependent=False, razumikhin=False)

@@ -12,6 +12,7 @@ branch from t = 0 and is clipped at mu, K <- max(K + dt Kbar |s| sgn(|s| - eps),
 "For parity" the surface is the chapter-2 filtered error, s = r = e' + lambda e,
 and the signum is replaced by the boundary layer sat() with eps = 0.1 (thesis).
 K is integrated with forward Euler at the controller period.
+The equations are the kernel ``asmc_step`` (see ``controller_node.base``).
 """
 
 from __future__ import annotations
@@ -19,8 +20,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
+import numpy as np
+
 from controller_node.base import ControlLaw, sat, sgn, tracking_error
-from foundation.signals import Measurement, Reference
+from foundation.jit import njit
 
 
 @dataclass(frozen=True, slots=True)
@@ -40,29 +43,50 @@ class AsmcParams:
                 raise ValueError(f"asmc: {name} must be positive, got {getattr(self, name)}")
 
 
+@njit
+def asmc_step(
+    params: np.ndarray,
+    state: np.ndarray,
+    angle: float,
+    velocity: float,
+    ref_angle: float,
+    ref_velocity: float,
+    ref_acceleration: float,
+    dt: float,
+) -> tuple[float, float]:
+    """params = [lambda, k_bar, mu, epsilon, clamp (1: floor="clamp")], state = [K]."""
+    lambda_, k_bar, mu, epsilon, clamp = params[0], params[1], params[2], params[3], params[4]
+    k = state[0]
+    e, e_dot, _ = tracking_error(angle, velocity, ref_angle, ref_velocity)
+    s = e_dot + lambda_ * e
+    torque = -k * sat(s, epsilon)  # eq. (u_plestan)
+    abs_s = abs(s)
+    k_dot = k_bar * abs_s * sgn(abs_s - epsilon)  # eq. (plestan_law), K >= mu
+    if clamp != 0.0:
+        state[0] = max(k + dt * k_dot, mu)
+    else:
+        state[0] = k + dt * (k_dot if k >= mu else mu)
+    return torque, s
+
+
 class AsmcController(ControlLaw):
     name = "asmc"
+    law_id = 1
+    GAINS = ("K",)
+    kernel = staticmethod(asmc_step)
 
     def __init__(self, params: AsmcParams | None = None, torque_limit_nm: float | None = None) -> None:
         super().__init__(torque_limit_nm)
         self.params = params or AsmcParams()
-        self.reset()
+        self.setup()
 
-    def reset(self) -> None:
-        self.k = self.params.k_initial
-
-    def gains(self) -> dict[str, float]:
-        return {"K": self.k}
-
-    def _law(self, measurement: Measurement, reference: Reference, dt: float) -> tuple[float, float]:
+    def pack(self) -> list[float]:
         p = self.params
-        e, e_dot, _ = tracking_error(measurement, reference)
-        s = e_dot + p.lambda_ * e
-        torque = -self.k * sat(s, p.epsilon)  # eq. (u_plestan)
-        abs_s = abs(s)
-        k_dot = p.k_bar * abs_s * sgn(abs_s - p.epsilon)  # eq. (plestan_law), K >= mu
-        if p.floor == "clamp":
-            self.k = max(self.k + dt * k_dot, p.mu)
-        else:
-            self.k += dt * (k_dot if self.k >= p.mu else p.mu)
-        return torque, s
+        return [p.lambda_, p.k_bar, p.mu, p.epsilon, 1.0 if p.floor == "clamp" else 0.0]
+
+    def initial_state(self) -> list[float]:
+        return [self.params.k_initial]
+
+    @property
+    def k(self) -> float:
+        return float(self.state[0])

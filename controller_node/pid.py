@@ -11,14 +11,17 @@ with J = 0.14, B = 0.8 and w_c = 30 rad/s (about the bandwidth of the chapter-2
 law's lambda = 100 surface filtered by J/gamma; w_c dt = 0.03 at 1 kHz, far from
 the discrete stability limit): Kd = 11.8, Kp = 378, Ki = 3780. The integrator
 stops when the torque limit clips the command (conditional-integration anti-windup).
+The equations are the kernel ``pid_step`` (see ``controller_node.base``).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 from controller_node.base import ControlLaw, tracking_error
-from foundation.signals import Measurement, Reference
+from foundation.jit import njit
 
 
 def pole_placement_gains(inertia: float, damping: float, bandwidth: float) -> tuple[float, float, float]:
@@ -44,28 +47,57 @@ class PidParams:
                 raise ValueError(f"pid: {name} must be >= 0, got {getattr(self, name)}")
 
 
+@njit
+def pid_step(
+    params: np.ndarray,
+    state: np.ndarray,
+    angle: float,
+    velocity: float,
+    ref_angle: float,
+    ref_velocity: float,
+    ref_acceleration: float,
+    dt: float,
+) -> tuple[float, float]:
+    """params = [kp, ki, kd, feedforward (1: on), J_ff, B_ff, torque limit (inf: off)], state = [int(e)]."""
+    kp, ki, kd, feedforward, inertia_ff, damping_ff, limit = (
+        params[0],
+        params[1],
+        params[2],
+        params[3],
+        params[4],
+        params[5],
+        params[6],
+    )
+    integral = state[0]
+    e, e_dot, _ = tracking_error(angle, velocity, ref_angle, ref_velocity)
+    torque = -(kp * e + ki * integral + kd * e_dot)
+    if feedforward != 0.0:
+        torque += inertia_ff * ref_acceleration + damping_ff * ref_velocity
+    winding_up = abs(torque) >= limit and torque * e < 0.0
+    if not winding_up:
+        state[0] = integral + dt * e
+    return torque, e
+
+
 class PidController(ControlLaw):
     name = "pid"
+    law_id = 2
+    GAINS = ("integral",)
+    kernel = staticmethod(pid_step)
 
     def __init__(self, params: PidParams | None = None, torque_limit_nm: float | None = None) -> None:
         super().__init__(torque_limit_nm)
         self.params = params or PidParams()
-        self.reset()
+        self.setup()
 
-    def reset(self) -> None:
-        self.integral = 0.0
-
-    def gains(self) -> dict[str, float]:
-        return {"integral": self.integral}
-
-    def _law(self, measurement: Measurement, reference: Reference, dt: float) -> tuple[float, float]:
+    def pack(self) -> list[float]:
         p = self.params
-        e, e_dot, _ = tracking_error(measurement, reference)
-        torque = -(p.kp * e + p.ki * self.integral + p.kd * e_dot)
-        if p.feedforward:
-            torque += p.inertia_ff_kgm2 * reference.acceleration + p.damping_ff_nms * reference.velocity
-        limit = self.torque_limit_nm
-        winding_up = limit is not None and abs(torque) >= limit and torque * e < 0.0
-        if not winding_up:
-            self.integral += dt * e
-        return torque, e
+        ff = 1.0 if p.feedforward else 0.0
+        return [p.kp, p.ki, p.kd, ff, p.inertia_ff_kgm2, p.damping_ff_nms, self.torque_limit]
+
+    def initial_state(self) -> list[float]:
+        return [0.0]
+
+    @property
+    def integral(self) -> float:
+        return float(self.state[0])

@@ -56,7 +56,7 @@ def test_sgn(x, expected):
 
 
 def test_tracking_error():
-    e, e_dot, norm = tracking_error(Measurement(0.5, 1.0), Reference(0.2, 5.0, 9.0))
+    e, e_dot, norm = tracking_error(0.5, 1.0, 0.2, 5.0)
     assert (e, e_dot) == (pytest.approx(0.3), pytest.approx(-4.0))
     assert norm == pytest.approx(math.sqrt(0.09 + 16.0))
 

@@ -26,6 +26,10 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
+import numpy as np
+
+from foundation.jit import njit
+
 StribeckForm = Literal["as_written", "signed"]
 
 
@@ -62,16 +66,91 @@ class PlantState:
     velocity_rad_s: float = 0.0
 
 
+# Layout of the parameter vector the kernels take (``SbwPlant.vector``): one place, beside the kernels.
+INV_J, DAMPING, COULOMB, STRIBECK, STRIBECK_V, SIGNED, RACK_RATIO, RACK_FORCE, RACK_OMEGA, ALIGNING, ALIGNING_OMEGA = (
+    range(11)
+)
+
+
+@njit
+def friction(pp: np.ndarray, velocity: float) -> float:
+    """F(th') in Nm."""
+    x = velocity / pp[STRIBECK_V]
+    stribeck = pp[STRIBECK] * math.exp(-x * x)
+    if pp[SIGNED] != 0.0:
+        stribeck *= math.tanh(x)
+    return pp[COULOMB] * math.tanh(velocity) + stribeck
+
+
+@njit
+def disturbance(pp: np.ndarray, t: float) -> float:
+    """i_rc F_rack(t) + tau_a(t) in Nm."""
+    return pp[RACK_RATIO] * pp[RACK_FORCE] * math.sin(pp[RACK_OMEGA] * t) + (
+        pp[ALIGNING] * math.sin(pp[ALIGNING_OMEGA] * t)
+    )
+
+
+@njit
+def acceleration(pp: np.ndarray, t: float, velocity: float, torque: float) -> float:
+    """th'' from eq. ``dyn``."""
+    load = pp[DAMPING] * velocity + friction(pp, velocity) + disturbance(pp, t)
+    return (torque - load) * pp[INV_J]
+
+
+@njit
+def net_acceleration(pp: np.ndarray, velocity: float, drive: float) -> float:
+    """drive - (B th' + F(th')) / J, with drive = (tau - disturbance) / J."""
+    return drive - (pp[DAMPING] * velocity + friction(pp, velocity)) * pp[INV_J]
+
+
+@njit
+def rk4_step(pp: np.ndarray, th: float, w: float, t: float, torque: float, dt: float) -> tuple[float, float]:
+    """(th, th') at t + dt from (th, th') at t, tau held constant (classical RK4).
+
+    The disturbance is evaluated once per distinct stage time (t, t + dt/2,
+    t + dt); the result equals four calls of ``acceleration``.
+    """
+    h2 = 0.5 * dt
+    inv_j = pp[INV_J]
+    u1 = (torque - disturbance(pp, t)) * inv_j
+    u2 = (torque - disturbance(pp, t + h2)) * inv_j
+    u3 = (torque - disturbance(pp, t + dt)) * inv_j
+    a1 = net_acceleration(pp, w, u1)
+    w2 = w + h2 * a1
+    a2 = net_acceleration(pp, w2, u2)
+    w3 = w + h2 * a2
+    a3 = net_acceleration(pp, w3, u2)
+    w4 = w + dt * a3
+    a4 = net_acceleration(pp, w4, u3)
+    return th + dt / 6.0 * (w + 2.0 * w2 + 2.0 * w3 + w4), w + dt / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+
+
+def plant_vector(p: PlantParams) -> np.ndarray:
+    """The parameters as the kernels' vector (layout: the index names above)."""
+    return np.array(
+        [
+            1.0 / p.inertia_kgm2,
+            p.damping_nms,
+            p.coulomb_nm,
+            p.stribeck_nm,
+            p.stribeck_velocity_rad_s,
+            1.0 if p.stribeck == "signed" else 0.0,
+            p.rack_ratio_m,
+            p.rack_force_n,
+            p.rack_force_omega_rad_s,
+            p.aligning_torque_nm,
+            p.aligning_torque_omega_rad_s,
+        ]
+    )
+
+
 class SbwPlant:
-    """Eq. ``dyn`` integrated with classical RK4 under a zero-order-held torque."""
+    """Eq. ``dyn`` integrated with classical RK4 under a zero-order-held torque (the kernels above)."""
 
     def __init__(self, params: PlantParams | None = None, initial: PlantState | None = None) -> None:
         self.params = params or PlantParams()
         self.initial = initial or PlantState()
-        p = self.params
-        self._inv_j = 1.0 / p.inertia_kgm2
-        self._signed = p.stribeck == "signed"
-        self._damping = p.damping_nms
+        self.vector = plant_vector(self.params)
         self.reset()
 
     def reset(self) -> None:
@@ -84,48 +163,24 @@ class SbwPlant:
 
     def friction(self, velocity: float) -> float:
         """F(th') in Nm."""
-        p = self.params
-        x = velocity / p.stribeck_velocity_rad_s
-        stribeck = p.stribeck_nm * math.exp(-x * x)
-        if self._signed:
-            stribeck *= math.tanh(x)
-        return p.coulomb_nm * math.tanh(velocity) + stribeck
+        return friction(self.vector, float(velocity))
 
     def disturbance(self, t: float) -> float:
         """i_rc F_rack(t) + tau_a(t) in Nm."""
-        p = self.params
-        return p.rack_ratio_m * p.rack_force_n * math.sin(p.rack_force_omega_rad_s * t) + (
-            p.aligning_torque_nm * math.sin(p.aligning_torque_omega_rad_s * t)
-        )
+        return disturbance(self.vector, float(t))
 
     def acceleration(self, t: float, velocity: float, torque: float) -> float:
         """th'' from eq. ``dyn``."""
-        load = self.params.damping_nms * velocity + self.friction(velocity) + self.disturbance(t)
-        return (torque - load) * self._inv_j
+        return acceleration(self.vector, float(t), float(velocity), float(torque))
 
     def step(self, t: float, torque: float, dt: float) -> None:
-        """Advance the state from t to t + dt with tau held constant (classical RK4).
+        """Advance the state from t to t + dt with tau held constant (``rk4_step``)."""
+        self.angle, self.velocity = rk4_step(
+            self.vector, float(self.angle), float(self.velocity), float(t), float(torque), float(dt)
+        )
 
-        The disturbance is evaluated once per distinct stage time (t, t + dt/2,
-        t + dt); the result equals four calls of ``acceleration``.
-        """
-        th, w = self.angle, self.velocity
-        net = self._net_acceleration
-        h2 = 0.5 * dt
-        inv_j = self._inv_j
-        u1 = (torque - self.disturbance(t)) * inv_j
-        u2 = (torque - self.disturbance(t + h2)) * inv_j
-        u3 = (torque - self.disturbance(t + dt)) * inv_j
-        a1 = net(w, u1)
-        w2 = w + h2 * a1
-        a2 = net(w2, u2)
-        w3 = w + h2 * a2
-        a3 = net(w3, u2)
-        w4 = w + dt * a3
-        a4 = net(w4, u3)
-        self.angle = th + dt / 6.0 * (w + 2.0 * w2 + 2.0 * w3 + w4)
-        self.velocity = w + dt / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
 
-    def _net_acceleration(self, velocity: float, drive: float) -> float:
-        """drive - (B th' + F(th')) / J, with drive = (tau - disturbance) / J."""
-        return drive - (self._damping * velocity + self.friction(velocity)) * self._inv_j
+def warm() -> None:
+    """Compile (or load from the cache) the plant's kernels before a node engages."""
+    SbwPlant().step(0.0, 0.0, 1e-3)
+    SbwPlant().acceleration(0.0, 0.0, 0.0)

@@ -16,6 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from foundation.jit import njit
+
 
 @dataclass(frozen=True, slots=True)
 class EncoderParams:
@@ -34,6 +36,13 @@ class EncoderParams:
         return 2.0 * math.pi / self.counts_per_rev
 
 
+@njit
+def encoder_reading(angle_rad: float, noise_draw: float, noise_std_rad: float, resolution_rad: float) -> float:
+    """th_meas = q round((th + sigma n) / q), n a standard normal draw (round half to even)."""
+    noisy = angle_rad + noise_std_rad * noise_draw
+    return resolution_rad * np.rint(noisy / resolution_rad)
+
+
 class Encoder:
     """th_meas = q * round((th + n) / q), n ~ N(0, sigma^2), q = 2 pi / counts."""
 
@@ -44,7 +53,10 @@ class Encoder:
     def reset(self) -> None:
         self._rng = np.random.default_rng(self.params.seed)
 
+    def noise_draws(self, n: int) -> np.ndarray:
+        """The next n standard normal draws (the same ones n ``read`` calls would use), for the compiled loop."""
+        return self._rng.standard_normal(n)
+
     def read(self, angle_rad: float) -> float:
-        q = self.params.resolution_rad
-        noisy = angle_rad + self.params.noise_std_rad * float(self._rng.standard_normal())
-        return q * round(noisy / q)
+        p = self.params
+        return encoder_reading(float(angle_rad), float(self._rng.standard_normal()), p.noise_std_rad, p.resolution_rad)
