@@ -77,13 +77,29 @@ class VelocityEstimator:
         kf = KalmanFilter(dim_x=self._dim, dim_z=1, dim_u=1 if p.torque_input else 0)
         kf.x = np.zeros((self._dim, 1))
         kf.x[0, 0] = 0.0 if angle is None else angle
-        kf.P = np.diag([p.measurement_variance, 1.0, 100.0][: self._dim])
+        kf.P = self.initial_covariance()
         kf.H = np.eye(1, self._dim)
         kf.R = np.array([[p.measurement_variance]])
         self._kf = kf
         self.initialised = angle is not None
         self._cached_dt = -1.0
         self._cached: tuple[np.ndarray, np.ndarray | None, np.ndarray] = self._discretise(1e-3)
+
+    def initial_covariance(self) -> np.ndarray:
+        return np.diag([self.params.measurement_variance, 1.0, 100.0][: self._dim])
+
+    def kalman_matrices(self, dt: float) -> dict[str, np.ndarray | float | bool]:
+        """The filter's model at step dt as the compiled kernels take it (``controller_node.kalman``)."""
+        f, b, q = self._discretise(dt)
+        return {
+            "f": f,
+            "b": np.zeros(self._dim) if b is None else b[:, 0].copy(),
+            "has_input": b is not None,
+            "q": q,
+            "h": self._kf.H[0].copy(),
+            "r": float(self._kf.R[0, 0]),
+            "p0": self.initial_covariance(),
+        }
 
     @property
     def angle(self) -> float:

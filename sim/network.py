@@ -10,20 +10,81 @@ channel. Two kinds of channel:
 - order-preserving (``ordered=True``, what TCP and the ``netdelay`` relay do):
   no packet overtakes an earlier one, arrival_k = max(t_k + h(t_k), arrival_{k-1}),
   so a late packet holds back the ones behind it (head-of-line blocking).
+
+The bookkeeping is the kernels ``line_send`` / ``line_receive`` on numeric
+buffers (the compiled loop calls them directly). Packets waiting are kept in
+send order with strictly increasing arrival times: a packet sent later that
+arrives no later than a waiting one supersedes it (counted as dropped if it
+overtook it, i.e. arrived strictly earlier), so ``receive`` only pops the
+front. This hands out exactly what a heap in arrival order would.
 """
 
 from __future__ import annotations
 
-import heapq
-import math
 from dataclasses import dataclass
 from typing import Generic, TypeVar
 
+import numpy as np
+
 from foundation.delay import DelayModel
+from foundation.jit import njit
 
 T = TypeVar("T")
 
 _ARRIVAL_TOLERANCE_S = 1e-12
+
+# columns of a line's buffer (one row per waiting packet) and slots of its header
+ARRIVAL, SENT_AT, SEQUENCE, VALUE0, VALUE1 = range(5)
+HEAD, COUNT, LAST_ARRIVAL, NEXT_SEQ, CUR_SEQ, CUR_SENT, CUR_DELAY, CUR_VALUE0, CUR_VALUE1, DROPPED = range(10)
+
+
+def new_line(capacity: int) -> tuple[np.ndarray, np.ndarray]:
+    """(buffer, header) of an empty line holding up to ``capacity`` waiting packets."""
+    header = np.zeros(10)
+    header[LAST_ARRIVAL] = -np.inf
+    return np.zeros((max(capacity, 1), 5)), header
+
+
+@njit
+def line_send(
+    buf: np.ndarray, hdr: np.ndarray, t: float, delay: float, ordered: bool, value0: float, value1: float
+) -> None:
+    """Send (value0, value1) at t with transport delay ``delay``."""
+    cap = buf.shape[0]
+    hdr[NEXT_SEQ] += 1.0
+    arrival = t + delay
+    if ordered:  # release = max(t + h(t), previous release)
+        arrival = max(arrival, hdr[LAST_ARRIVAL])
+        hdr[LAST_ARRIVAL] = arrival
+    head, count = int(hdr[HEAD]), int(hdr[COUNT])
+    while count > 0:  # waiting packets that arrive no earlier are superseded by this one
+        back = (head + count - 1) % cap
+        if buf[back, ARRIVAL] < arrival:
+            break
+        if buf[back, ARRIVAL] > arrival:
+            hdr[DROPPED] += 1.0  # overtaken
+        count -= 1
+    if count == cap:
+        raise ValueError("delay line full")
+    row = (head + count) % cap
+    buf[row, ARRIVAL], buf[row, SENT_AT], buf[row, SEQUENCE] = arrival, t, hdr[NEXT_SEQ]
+    buf[row, VALUE0], buf[row, VALUE1] = value0, value1
+    hdr[COUNT] = count + 1
+
+
+@njit
+def line_receive(buf: np.ndarray, hdr: np.ndarray, t: float) -> bool:
+    """Take every packet arrived by t; the newest is then the header's current one. False before any arrival."""
+    cap = buf.shape[0]
+    head, count = int(hdr[HEAD]), int(hdr[COUNT])
+    while count > 0 and buf[head, ARRIVAL] <= t + _ARRIVAL_TOLERANCE_S:
+        hdr[CUR_SEQ], hdr[CUR_SENT] = buf[head, SEQUENCE], buf[head, SENT_AT]
+        hdr[CUR_DELAY] = buf[head, ARRIVAL] - buf[head, SENT_AT]
+        hdr[CUR_VALUE0], hdr[CUR_VALUE1] = buf[head, VALUE0], buf[head, VALUE1]
+        head = (head + 1) % cap
+        count -= 1
+    hdr[HEAD], hdr[COUNT] = head, count
+    return hdr[CUR_SEQ] > 0.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -35,6 +96,8 @@ class Delivery(Generic[T]):
 
 
 class DelayLine(Generic[T]):
+    """A line of any values over the kernels (the values wait in a dict by sequence)."""
+
     def __init__(self, model: DelayModel, ordered: bool = False) -> None:
         self.model = model
         self.ordered = ordered
@@ -42,26 +105,32 @@ class DelayLine(Generic[T]):
 
     def reset(self) -> None:
         self.model.reset()
-        self._pending: list[tuple[float, int, float, T]] = []
-        self._sequence = 0
+        self._buf, self._hdr = new_line(64)
+        self._values: dict[int, T] = {}
+        self._freed = 0  # values of sequences up to this one are gone
         self.current: Delivery[T] | None = None
-        self.dropped = 0
-        self._last_arrival = -math.inf
+
+    @property
+    def dropped(self) -> int:
+        return int(self._hdr[DROPPED])
 
     def send(self, t: float, value: T) -> None:
-        self._sequence += 1
-        arrival = t + self.model.delay_at(t)
-        if self.ordered:  # release = max(t + h(t), previous release)
-            arrival = self._last_arrival = max(arrival, self._last_arrival)
-        heapq.heappush(self._pending, (arrival, self._sequence, t, value))
+        if self._hdr[COUNT] == self._buf.shape[0]:  # full: grow, unrolling the ring
+            head, count = int(self._hdr[HEAD]), int(self._hdr[COUNT])
+            self._buf = np.concatenate([np.roll(self._buf, -head, axis=0)[:count], np.zeros((count, 5))])
+            self._hdr[HEAD] = 0
+        line_send(self._buf, self._hdr, float(t), float(self.model.delay_at(t)), self.ordered, 0.0, 0.0)
+        self._values[int(self._hdr[NEXT_SEQ])] = value
 
     def receive(self, t: float) -> Delivery[T] | None:
         """The newest packet arrived by t (None before the first arrival)."""
-        pending = self._pending
-        while pending and pending[0][0] <= t + _ARRIVAL_TOLERANCE_S:
-            arrival, sequence, sent_at, value = heapq.heappop(pending)
-            if self.current is not None and sequence < self.current.sequence:
-                self.dropped += 1
-                continue
-            self.current = Delivery(value, sent_at, arrival - sent_at, sequence)
+        if not line_receive(self._buf, self._hdr, float(t)):
+            return None
+        seq = int(self._hdr[CUR_SEQ])
+        if self.current is None or self.current.sequence != seq:
+            hdr = self._hdr
+            self.current = Delivery(self._values[seq], float(hdr[CUR_SENT]), float(hdr[CUR_DELAY]), seq)
+            for old in range(self._freed + 1, seq):
+                self._values.pop(old, None)
+            self._freed = seq - 1
         return self.current
