@@ -35,6 +35,9 @@ class NoDelay:
     def delay_at(self, t: float) -> float:
         return 0.0
 
+    def delays_at(self, times: np.ndarray) -> np.ndarray:
+        return np.zeros(len(times))
+
     def reset(self) -> None:
         pass
 
@@ -54,6 +57,9 @@ class ConstantDelay:
     def delay_at(self, t: float) -> float:
         return self.seconds
 
+    def delays_at(self, times: np.ndarray) -> np.ndarray:
+        return np.full(len(times), self.seconds)
+
     def reset(self) -> None:
         pass
 
@@ -71,6 +77,9 @@ class ThesisDelay:
 
     def delay_at(self, t: float) -> float:
         return self.amplitude_s * abs(math.sin(self.omega_rad_s * t))
+
+    def delays_at(self, times: np.ndarray) -> np.ndarray:
+        return self.amplitude_s * np.abs(np.sin(self.omega_rad_s * times))
 
     def reset(self) -> None:
         pass
@@ -96,6 +105,10 @@ class JitterDelay:
 
     def delay_at(self, t: float) -> float:
         return float(self._rng.uniform(self.low_s, self.high_s))
+
+    def delays_at(self, times: np.ndarray) -> np.ndarray:
+        """The next len(times) draws, exactly those as many ``delay_at`` calls would give."""
+        return self._rng.uniform(self.low_s, self.high_s, len(times))
 
     def reset(self) -> None:
         self._rng = np.random.default_rng(self.seed)
@@ -123,6 +136,9 @@ class TraceDelay:
 
     def delay_at(self, t: float) -> float:
         return float(np.interp(t, self.times_s, self.delays_s))
+
+    def delays_at(self, times: np.ndarray) -> np.ndarray:
+        return np.interp(times, self.times_s, self.delays_s)
 
     def reset(self) -> None:
         pass
@@ -218,6 +234,14 @@ class StallDelay:
     @property
     def max_delay_s(self) -> float:
         return self.base_s + self.duration_s
+
+
+def delays_at(model: DelayModel, times: np.ndarray) -> np.ndarray:
+    """``model.delay_at(t)`` for each t in order (vectorised where the model offers ``delays_at``)."""
+    vectorised = getattr(model, "delays_at", None)
+    if vectorised is not None:
+        return np.asarray(vectorised(times), dtype=np.float64)
+    return np.array([model.delay_at(float(t)) for t in times], dtype=np.float64)
 
 
 def _numbers(kind: str, rest: str, required: int, optional: int = 0) -> list[float]:

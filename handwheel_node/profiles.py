@@ -41,6 +41,12 @@ class Sine:
         sin_wt, cos_wt = math.sin(w * t), math.cos(w * t)
         return Reference(self.offset + a * sin_wt, a * w * cos_wt, -a * w * w * sin_wt)
 
+    def sample_many(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``sample`` at every time at once: (angles, velocities, accelerations), the same arithmetic."""
+        a, w = self.amplitude, self.omega
+        sin_wt, cos_wt = np.sin(w * times), np.cos(w * times)
+        return self.offset + a * sin_wt, a * w * cos_wt, -a * w * w * sin_wt
+
     def reset(self) -> None:
         pass
 

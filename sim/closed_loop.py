@@ -24,6 +24,15 @@ and ``sbw sim run`` set it), so the metrics cover the run up to the loss and
 never thousands of degrees; the thesis commands run through it and report
 the loss beside their as-written numbers.
 No clock, no I/O: progress is reported through an optional callback.
+
+Engines: the same tick runs either here, in Python over the objects
+(``engine="python"``: the reference, and the only one for a part without
+kernels, e.g. a custom plant), or compiled (``engine="compiled"``,
+``sim.compiled_loop``: the same kernels in one numba function, ~100x faster).
+``engine="auto"`` (default) runs compiled whenever every part has its kernels.
+Both leave the parts in their final state. The Python engine's estimator is
+filterpy's (the nodes' reference); the compiled one runs the same equations
+compiled (held to filterpy within 1e-9).
 """
 
 from __future__ import annotations
@@ -31,6 +40,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 
@@ -46,6 +56,8 @@ from wheel_node.plant import SbwPlant
 from wheel_node.sensor import Encoder
 
 Progress = Callable[[float], None]
+Engine = Literal["auto", "compiled", "python"]
+ENGINES: tuple[Engine, ...] = ("auto", "compiled", "python")
 
 
 @dataclass(frozen=True, slots=True)
@@ -113,6 +125,7 @@ class SimResult:
     diverged_at_s: float | None = None  # arrays end there when the loop blew up (|th'| beyond the limit)
     lost_at_s: float | None = None  # first time the wheel was lost (see the module docstring)
     lost_reason: str | None = None
+    engine: str = "python"  # which engine ran it: "compiled" or "python"
 
     @property
     def lost(self) -> bool:
@@ -122,15 +135,59 @@ class SimResult:
         return tracking_metrics(self.angle, self.reference_angle, self.torque_applied)
 
 
-def simulate(loop: ClosedLoop, config: SimConfig | None = None, progress: Progress | None = None) -> SimResult:
+def simulate(
+    loop: ClosedLoop, config: SimConfig | None = None, progress: Progress | None = None, engine: Engine = "auto"
+) -> SimResult:
     config = config or SimConfig()
-    plant, controller, reference, actuator = loop.plant, loop.controller, loop.reference, loop.actuator
-    for part in (plant, controller, reference, actuator):
+    if engine not in ENGINES:
+        raise ValueError(f"engine must be one of {', '.join(ENGINES)}, got {engine!r}")
+    if engine != "python":
+        from sim.compiled_loop import supported
+
+        reason = supported(loop)
+        if reason is None:
+            return _simulate_compiled(loop, config, progress)
+        if engine == "compiled":
+            raise ValueError(f"this loop cannot run compiled: {reason}")
+    return _simulate_python(loop, config, progress)
+
+
+def _simulate_compiled(loop: ClosedLoop, config: SimConfig, progress: Progress | None) -> SimResult:
+    from sim.compiled_loop import run_compiled
+
+    _reset(loop)
+    if progress is not None:
+        progress(0.0)
+    out = run_compiled(loop, config)
+    if progress is not None:
+        progress(1.0)
+    rec, n = out["rec"], out["ticks"]
+    recorded = {name: rec[i].copy() for i, name in enumerate(_RECORDED)}  # type: ignore[index]
+    ts = config.controller_period_s
+    diverged_at = config.start_time_s + (n - 1) * ts + ts if out["diverged"] else None  # type: ignore[operator]
+    return SimResult(
+        saturated=out["saturated"],  # type: ignore[arg-type]
+        gains=out["gains"],  # type: ignore[arg-type]
+        diverged_at_s=diverged_at,
+        engine="compiled",
+        **recorded,
+    )
+
+
+def _reset(loop: ClosedLoop) -> None:
+    for part in (loop.plant, loop.controller, loop.reference, loop.actuator):
         part.reset()
     if loop.sensor is not None:
         loop.sensor.reset()
     if loop.estimator is not None:
         loop.estimator.reset()
+    loop.command_delay.reset()
+    loop.sensor_delay.reset()
+
+
+def _simulate_python(loop: ClosedLoop, config: SimConfig, progress: Progress | None) -> SimResult:
+    plant, controller, reference, actuator = loop.plant, loop.controller, loop.reference, loop.actuator
+    _reset(loop)
     sensor_line: DelayLine[tuple[float, float]] = DelayLine(loop.sensor_delay, loop.ordered_network)
     command_line: DelayLine[tuple[float, float]] = DelayLine(loop.command_delay, loop.ordered_network)
 

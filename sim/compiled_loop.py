@@ -1,0 +1,301 @@
+"""The offline closed loop compiled: ``sim.closed_loop.simulate``'s tick, in one numba kernel.
+
+Same loop, same kernels: the plant's ``rk4_step``, the actuator's
+``actuator_torque``, the encoder's ``encoder_reading``, the law's kernel
+(``controller_node.kernels.law_step`` by ``law_id``), ``limit_torque``, the
+delay lines' ``line_send``/``line_receive`` and the Kalman kernels
+(``controller_node.kalman``, held to filterpy within 1e-9). What the Python
+loop asks of Python objects tick by tick is prepared here as arrays, in the
+same order of calls: the reference at every tick, the sensor delay of every
+tick, the command delay of every tick from the first one a sample reaches the
+controller (the command line sends only then), the encoder's noise draws.
+``supported(loop)`` says why a loop cannot run compiled (a plant, law or
+part that is not the kernels'); ``simulate`` then runs the Python loop.
+Progress is reported at the start and at the end only.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from controller_node.base import limit_torque
+from controller_node.estimator import VelocityEstimator
+from controller_node.kalman import estimator_step
+from controller_node.kernels import law_step
+from foundation.delay import delays_at
+from foundation.jit import njit
+from sim.network import (
+    _ARRIVAL_TOLERANCE_S,
+    CUR_SENT,
+    CUR_SEQ,
+    CUR_VALUE0,
+    CUR_VALUE1,
+    line_receive,
+    line_send,
+    new_line,
+)
+from wheel_node.actuator import Actuator, actuator_torque
+from wheel_node.plant import SbwPlant, rk4_step
+from wheel_node.sensor import Encoder, encoder_reading
+
+# rows of the record (the Python loop's names, sim.closed_loop._RECORDED)
+(TIME, ANGLE, VELOCITY, REF_ANGLE, REF_VELOCITY, SENSOR_ANGLE, MEAS_ANGLE, MEAS_VELOCITY) = range(8)
+(TORQUE_COMMAND, TORQUE_APPLIED, SURFACE, LOOP_DELAY) = range(8, 12)
+
+
+@njit
+def run_loop(
+    n: int,
+    t0: float,
+    ts: float,
+    substeps: int,
+    divergence: float,
+    plant: np.ndarray,
+    plant_state: np.ndarray,  # [th, th', applied torque, last command], in and out
+    law_id: int,
+    law_params: np.ndarray,
+    law_state: np.ndarray,
+    torque_limit: float,
+    actuator_limits: np.ndarray,  # [torque limit, rate limit] (inf: off)
+    reference: np.ndarray,  # (3, n): th^d, th^d', th^d''
+    encoder: bool,
+    noise: np.ndarray,
+    encoder_params: np.ndarray,  # [noise std, resolution]
+    estimate: bool,
+    kf_x: np.ndarray,
+    kf_p: np.ndarray,
+    kf_initialised: np.ndarray,
+    kf_f: np.ndarray,
+    kf_b: np.ndarray,
+    kf_has_input: bool,
+    kf_q: np.ndarray,
+    kf_h: np.ndarray,
+    kf_r: float,
+    kf_p0: np.ndarray,
+    sensor_delays: np.ndarray,
+    command_delays: np.ndarray,
+    ordered: bool,
+    sensor_buf: np.ndarray,
+    sensor_hdr: np.ndarray,
+    command_buf: np.ndarray,
+    command_hdr: np.ndarray,
+    rec: np.ndarray,  # (12, n), filled
+    saturated: np.ndarray,  # (n,) bool, filled
+    gains: np.ndarray,  # (n_gains, n), NaN-filled; filled where the law stepped
+) -> tuple[int, bool]:
+    """Run up to n ticks; (ticks done, diverged)."""
+    h = ts / substeps
+    th, w, applied, last_command = plant_state[0], plant_state[1], plant_state[2], plant_state[3]
+    n_gains = gains.shape[0]
+    last_sample_seq = 0.0
+    applied_seq = 0.0
+    done, diverged = n, False
+    for k in range(n):
+        t = t0 + k * ts
+        # 1. sense
+        if encoder:
+            line_send(
+                sensor_buf,
+                sensor_hdr,
+                t,
+                sensor_delays[k],
+                ordered,
+                encoder_reading(th, noise[k], encoder_params[0], encoder_params[1]),
+                0.0,
+            )
+        else:
+            line_send(sensor_buf, sensor_hdr, t, sensor_delays[k], ordered, th, w)
+        has_sample = line_receive(sensor_buf, sensor_hdr, t)
+        ref_angle, ref_velocity, ref_acceleration = reference[0, k], reference[1, k], reference[2, k]
+        # 2. estimate, 3. control
+        m_angle, m_velocity = math.nan, math.nan
+        if has_sample:
+            if not estimate:
+                m_angle, m_velocity = sensor_hdr[CUR_VALUE0], sensor_hdr[CUR_VALUE1]
+            else:
+                fresh = sensor_hdr[CUR_SEQ] != last_sample_seq
+                m_angle, m_velocity = estimator_step(
+                    kf_x, kf_p, kf_initialised, sensor_hdr[CUR_VALUE0], fresh, kf_f, kf_b, last_command,
+                    kf_has_input, kf_q, kf_h, kf_r, kf_p0, ts,
+                )  # fmt: skip
+            last_sample_seq = sensor_hdr[CUR_SEQ]
+            torque, surface = law_step(
+                law_id, law_params, law_state, m_angle, m_velocity, ref_angle, ref_velocity, ref_acceleration, ts
+            )
+            torque, clipped = limit_torque(torque, torque_limit)
+            last_command = torque
+            delay = command_delays[k]
+            if math.isnan(delay):
+                raise ValueError("no command delay prepared for this tick")
+            line_send(command_buf, command_hdr, t, delay, ordered, torque, sensor_hdr[CUR_SENT])
+            for g in range(n_gains):
+                gains[g, k] = law_state[g]
+            rec[SURFACE, k] = surface
+            saturated[k] = clipped
+        else:
+            rec[SURFACE, k] = math.nan
+            saturated[k] = False
+        # record the state at t_k
+        rec[TIME, k] = t
+        rec[ANGLE, k] = th
+        rec[VELOCITY, k] = w
+        rec[REF_ANGLE, k] = ref_angle
+        rec[REF_VELOCITY, k] = ref_velocity
+        rec[SENSOR_ANGLE, k] = sensor_hdr[CUR_VALUE0] if has_sample else math.nan
+        rec[MEAS_ANGLE, k] = m_angle
+        rec[MEAS_VELOCITY, k] = m_velocity
+        rec[TORQUE_COMMAND, k] = last_command
+        # 4. actuate
+        rec[LOOP_DELAY, k] = math.nan
+        for j in range(substeps):
+            t_sub = t + j * h
+            delivered = line_receive(command_buf, command_hdr, t_sub)
+            command = command_hdr[CUR_VALUE0] if delivered else 0.0
+            applied = actuator_torque(command, applied, actuator_limits[0], actuator_limits[1], h)
+            if j == 0:
+                rec[TORQUE_APPLIED, k] = applied
+            if delivered and command_hdr[CUR_SEQ] != applied_seq:
+                applied_seq = command_hdr[CUR_SEQ]
+                rec[LOOP_DELAY, k] = t_sub - command_hdr[CUR_VALUE1]
+            th, w = rk4_step(plant, th, w, t_sub, applied, h)
+        if not abs(w) < divergence:  # also catches NaN
+            done, diverged = k + 1, True
+            break
+    plant_state[0], plant_state[1], plant_state[2], plant_state[3] = th, w, applied, last_command
+    return done, diverged
+
+
+def supported(loop: object) -> str | None:
+    """None if ``loop`` (a ``ClosedLoop``) runs compiled, else why not."""
+    if type(loop.plant) is not SbwPlant:  # type: ignore[attr-defined]
+        return f"plant {type(loop.plant).__name__} is not SbwPlant"  # type: ignore[attr-defined]
+    if not loop.controller.compiled:  # type: ignore[attr-defined]
+        return f"law {type(loop.controller).__name__} has no kernel"  # type: ignore[attr-defined]
+    if type(loop.actuator) is not Actuator:  # type: ignore[attr-defined]
+        return f"actuator {type(loop.actuator).__name__} is not Actuator"  # type: ignore[attr-defined]
+    if loop.sensor is not None and type(loop.sensor) is not Encoder:  # type: ignore[attr-defined]
+        return f"sensor {type(loop.sensor).__name__} is not Encoder"  # type: ignore[attr-defined]
+    if loop.estimator is not None and type(loop.estimator) is not VelocityEstimator:  # type: ignore[attr-defined]
+        return f"estimator {type(loop.estimator).__name__} is not VelocityEstimator"  # type: ignore[attr-defined]
+    return None
+
+
+def reference_arrays(profile: object, times: np.ndarray) -> np.ndarray:
+    """(3, n): the profile sampled at each tick in order (vectorised where it offers ``sample_many``)."""
+    many = getattr(profile, "sample_many", None)
+    if many is not None:
+        return np.array(many(times), dtype=np.float64)
+    out = np.empty((3, len(times)))
+    for k, t in enumerate(times):
+        r = profile.sample(float(t))  # type: ignore[attr-defined]
+        out[0, k], out[1, k], out[2, k] = r.angle, r.velocity, r.acceleration
+    return out
+
+
+def first_delivery_tick(times: np.ndarray, delays: np.ndarray, ordered: bool) -> int:
+    """The first tick at which a line sent every tick has delivered something (len(times) if never)."""
+    arrivals = times + delays
+    if ordered:
+        arrivals = np.maximum.accumulate(arrivals)
+    reached = np.minimum.accumulate(arrivals) <= times + _ARRIVAL_TOLERANCE_S
+    return int(np.argmax(reached)) if reached.any() else len(times)
+
+
+def run_compiled(loop: object, config: object) -> dict[str, object]:
+    """Run ``loop`` (reset by the caller) under ``config``: the arrays and outcome ``SimResult`` is built from."""
+    lp, cfg = loop, config
+    n, ts, t0 = cfg.ticks, cfg.controller_period_s, cfg.start_time_s  # type: ignore[attr-defined]
+    times = t0 + np.arange(n) * ts
+    reference = reference_arrays(lp.reference, times)  # type: ignore[attr-defined]
+    sensor_delays = delays_at(lp.sensor_delay, times)  # type: ignore[attr-defined]
+    k_first = first_delivery_tick(times, sensor_delays, lp.ordered_network)  # type: ignore[attr-defined]
+    command_delays = np.full(n, np.nan)
+    command_delays[k_first:] = delays_at(lp.command_delay, times[k_first:])  # type: ignore[attr-defined]
+    plant, law, actuator = lp.plant, lp.controller, lp.actuator  # type: ignore[attr-defined]
+    encoder = lp.sensor  # type: ignore[attr-defined]
+    noise = encoder.noise_draws(n) if encoder is not None else np.zeros(1)
+    encoder_params = (
+        np.array([encoder.params.noise_std_rad, encoder.params.resolution_rad]) if encoder is not None else np.zeros(2)
+    )
+    estimator = lp.estimator  # type: ignore[attr-defined]
+    if estimator is not None:
+        m = estimator.kalman_matrices(ts)
+        dim = len(m["h"])  # type: ignore[arg-type]
+    else:
+        m = VelocityEstimator().kalman_matrices(ts)
+        dim = 2
+    kf_x, kf_p, kf_init = np.zeros(dim), np.zeros((dim, dim)), np.zeros(1)
+    state = np.array([plant.angle, plant.velocity, actuator.torque, 0.0])
+    rec = np.empty((12, n))
+    saturated = np.zeros(n, dtype=np.bool_)
+    gains = np.full((len(law.GAINS), n), np.nan)
+    sensor_buf, sensor_hdr = new_line(n + 1)
+    command_buf, command_hdr = new_line(n + 1)
+    done, diverged = run_loop(
+        n,
+        float(t0),
+        float(ts),
+        int(cfg.plant_substeps),  # type: ignore[attr-defined]
+        float(cfg.divergence_velocity_rad_s),  # type: ignore[attr-defined]
+        plant.vector,
+        state,
+        int(law.law_id),
+        law.vector,
+        law.state,
+        float(law.torque_limit),
+        np.array([actuator.torque_limit, actuator.rate_limit]),
+        reference,
+        encoder is not None,
+        noise,
+        encoder_params,
+        estimator is not None,
+        kf_x,
+        kf_p,
+        kf_init,
+        m["f"],
+        m["b"],
+        bool(m["has_input"]),
+        m["q"],
+        m["h"],
+        float(m["r"]),  # type: ignore[arg-type]
+        m["p0"],
+        sensor_delays,
+        command_delays,
+        bool(lp.ordered_network),  # type: ignore[attr-defined]
+        sensor_buf,
+        sensor_hdr,
+        command_buf,
+        command_hdr,
+        rec,
+        saturated,
+        gains,
+    )
+    plant.angle, plant.velocity, actuator.torque = float(state[0]), float(state[1]), float(state[2])
+    if estimator is not None and kf_init[0]:
+        estimator._kf.x = kf_x.reshape(-1, 1).copy()
+        estimator._kf.P = kf_p.copy()
+        estimator.initialised = True
+    stepped = not np.all(np.isnan(gains[:, :done])) if len(law.GAINS) else False
+    return {
+        "ticks": int(done),
+        "diverged": bool(diverged),
+        "rec": rec[:, :done],
+        "saturated": saturated[:done],
+        "gains": {name: gains[i, :done] for i, name in enumerate(law.GAINS)} if stepped else {},
+    }
+
+
+def warm() -> None:
+    """Compile or load the loop kernel (every law, delay, encoder and estimator branch is in it)."""
+    from handwheel_node.profiles import Sine
+    from sim.closed_loop import ClosedLoop, SimConfig, simulate
+
+    simulate(ClosedLoop(SbwPlant(), _any_law(), Sine()), SimConfig(0.002), engine="compiled")
+
+
+def _any_law() -> object:
+    from controller_node.adaptive import AdaptiveController
+
+    return AdaptiveController()
