@@ -43,6 +43,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                 "--sensitivity", action="store_true", help="also run 10/20/50/100 s and the mu-as-floor ASMC reading"
             )
         p.add_argument("--json", action="store_true", help="print one JSON object")
+        add_workers_argument(p)
         p.set_defaults(handler=handler)
 
     p = sim_sub.add_parser("run", help="one closed-loop run: A sin(w t) under a delay model")
@@ -72,6 +73,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="keep running after the wheel is lost (|th - th^d| > 45 deg); by default the run stops there",
     )
+    p.add_argument(
+        "--engine",
+        choices=("auto", "compiled", "python"),
+        default="auto",
+        help="compiled (numba) or the Python loop over the same kernels; auto: compiled (default)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(handler=run_single)
 
@@ -83,14 +90,36 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(handler=run_replay)
 
 
-def _run_all(specs: Sequence[Any], conditions: Any) -> list[Any]:
-    from sim.scenarios import run
+def add_workers_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        metavar="N",
+        help="processes to run the runs in (default: every core); the results do not depend on it",
+    )
 
-    outcomes = []
-    for spec in specs:
-        with ProgressBar(f"{spec.label:<28}") as bar:
-            outcomes.append(run(spec, conditions, bar))
-    return outcomes
+
+def _workers(args: argparse.Namespace) -> int:
+    from sim.pool import default_workers, validate_workers
+
+    if args.workers is None:
+        return default_workers()
+    try:
+        return validate_workers(args.workers)
+    except ValueError as exc:
+        raise UsageError(f"--workers: {exc}") from None
+
+
+def _run_all(runs: Sequence[tuple[Any, Any]], workers: int) -> list[Any]:
+    """Each (spec, conditions) run, over ``workers`` processes; outcomes in the order of ``runs``."""
+    from sim.compiled_loop import warm
+    from sim.pool import map_ordered
+    from sim.scenarios import run_pair
+
+    warm()  # load the compiled loop once, here: forked workers share it
+    with ProgressBar(f"{len(runs)} runs, {min(workers, len(runs))} worker(s)") as bar:
+        return map_ordered(run_pair, list(runs), workers, bar, initializer=warm)
 
 
 def run_thesis_ch2(args: argparse.Namespace) -> int:
@@ -98,7 +127,14 @@ def run_thesis_ch2(args: argparse.Namespace) -> int:
     from sim.scenarios import ASMC_CLAMP, CH2_CONDITIONS, SENSITIVITY_DURATIONS_S, TABLE_2
 
     conditions = _with_duration(CH2_CONDITIONS, args.duration)
-    asmc, p100, p50 = _run_all(TABLE_2, conditions)
+    workers = _workers(args)
+    if args.sensitivity:  # every run in one pool
+        durations = [replace(conditions, duration_s=d) for d in SENSITIVITY_DURATIONS_S]
+        extra = [(spec, c) for c in durations for spec in (*TABLE_2, ASMC_CLAMP)]
+    else:
+        extra = []
+    outcomes = _run_all([*((spec, conditions) for spec in TABLE_2), *extra], workers)
+    asmc, p100, p50 = outcomes[:3]
     payload: dict[str, Any] = {
         "rows": [outcome_row(o, asmc) for o in (asmc, p100, p50)],
         "assumptions": assumptions(conditions, CH2_NOTES),
@@ -106,9 +142,7 @@ def run_thesis_ch2(args: argparse.Namespace) -> int:
     }
     if args.sensitivity:
         payload["sensitivity"] = [
-            {"duration_s": duration, **outcome_row(o)}
-            for duration in SENSITIVITY_DURATIONS_S
-            for o in _run_all((*TABLE_2, ASMC_CLAMP), replace(conditions, duration_s=duration))
+            {"duration_s": c.duration_s, **outcome_row(o)} for (_, c), o in zip(extra, outcomes[3:], strict=True)
         ]
     if not args.no_figures:
         from sim.figures import chapter_2_figures
@@ -123,7 +157,7 @@ def run_thesis_ch3(args: argparse.Namespace) -> int:
     from sim.scenarios import CH3_CONDITIONS, CH3_RUNS
 
     conditions = _with_duration(CH3_CONDITIONS, args.duration)
-    outcomes = _run_all(CH3_RUNS, conditions)
+    outcomes = _run_all([(spec, conditions) for spec in CH3_RUNS], _workers(args))
     baselines = {o.spec.variant: o for o in outcomes if o.spec.controller == "arolc"}
     payload: dict[str, Any] = {
         "rows": [outcome_row(o, baselines[o.spec.variant]) for o in outcomes],
@@ -163,9 +197,10 @@ def run_single(args: argparse.Namespace) -> int:
         ordered_network=args.channel == "ordered",
     )
     with ProgressBar(f"sim {args.controller}") as bar:
-        result = simulate(loop, config, bar)
+        result = simulate(loop, config, bar, engine=args.engine)
     payload: dict[str, Any] = {
         "controller": args.controller,
+        "engine": result.engine,
         **result.metrics().as_dict(),
         "diverged_at_s": result.diverged_at_s,
         "lost_at_s": result.lost_at_s,

@@ -113,6 +113,12 @@ def run(spec: RunSpec, conditions: Conditions, progress: Callable[[float], None]
     return RunOutcome(spec, result, result.metrics())
 
 
+def run_pair(run_and_conditions: tuple[RunSpec, Conditions]) -> RunOutcome:
+    """``run(spec, conditions)`` of one picklable argument (for ``sim.pool.run_ordered``)."""
+    spec, conditions = run_and_conditions
+    return run(spec, conditions)
+
+
 TABLE_2 = (
     RunSpec("ASMC", "asmc", thesis=ThesisValues(0.785, 11.067)),
     RunSpec("proposed, lambda=100", "adaptive", thesis=ThesisValues(0.517, 6.957)),
