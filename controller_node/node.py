@@ -13,6 +13,7 @@ import argparse
 import threading
 import time
 
+from controller_node.kernels import warm
 from controller_node.loop import ControllerCore, ControllerLoopParams
 from controller_node.registry import parse_gains
 from foundation.keys import Keys
@@ -25,6 +26,7 @@ from foundation.zenoh_settings import ZenohSettings
 
 def run(args: argparse.Namespace, stop: threading.Event) -> int:
     request_realtime("controller", args.rt_priority)
+    warm()  # every law's kernel compiled (or loaded from the disk cache) before the loop, so a switch compiles nothing
     core = ControllerCore(args.controller, parse_gains(args.gain), params=ControllerLoopParams(), preset=args.preset)
     keys = Keys(args.vehicle)
     with node_io("controller", ZenohSettings.from_args(args), keys) as io:

@@ -4,10 +4,12 @@ Standard library only (it runs before anything is installed):
   1. creates ``.venv`` beside the repository (once) and installs the project
      with its test, benchmark and foxglove extras into it (again only when
      pyproject.toml changed);
-  2. ``test``: installs Debian's chromium (browser tests) and openssl (test
+  2. compiles the numba kernels into their disk cache (``sbw.warm``; seconds when already
+     cached, once per change of an equation otherwise), so no node compiles when it starts;
+  3. ``test``: installs Debian's chromium (browser tests) and openssl (test
      certificates) when running as root and they are missing, then runs pytest in the venv (exit status 5,
      "no tests collected", is turned into a failure: an empty run proves nothing);
-  3. anything else: runs ``sbw`` in the venv with those arguments (default: ``demo``).
+  4. anything else: runs ``sbw`` in the venv with those arguments (default: ``demo``).
 """
 
 from __future__ import annotations
@@ -70,8 +72,14 @@ def run_tests(pytest_args: list[str]) -> int:
     return code
 
 
+def warm_kernels() -> None:
+    log("loading (or, after a change of an equation, compiling) the numba kernels")
+    subprocess.run([str(venv_bin("python")), "-m", "sbw.warm"], cwd=ROOT, check=True)
+
+
 def main(argv: list[str]) -> int:
     ensure_venv()
+    warm_kernels()
     if argv[:1] == ["test"]:
         return run_tests(argv[1:])
     return subprocess.run([str(venv_bin("sbw")), *(argv or ["demo"])], cwd=ROOT).returncode

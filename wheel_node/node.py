@@ -21,7 +21,7 @@ from foundation.zenoh_settings import ZenohSettings
 from wheel_node.actuator import Actuator, ActuatorLimits
 from wheel_node.plant import PlantParams, PlantState, SbwPlant
 from wheel_node.sensor import Encoder, EncoderParams
-from wheel_node.wheel import WheelCore, WheelParams
+from wheel_node.wheel import WheelCore, WheelParams, warm_kernels
 
 
 def build_core(args: argparse.Namespace) -> WheelCore:
@@ -47,6 +47,7 @@ def wheel_params(args: argparse.Namespace) -> WheelParams:
 def run(args: argparse.Namespace, stop: threading.Event) -> int:
     request_realtime("wheel", args.rt_priority)
     core = build_core(args)
+    warm_kernels()  # compiled (or loaded from the disk cache) before the loop: never inside it
     keys = Keys(args.vehicle)
     with node_io("wheel", ZenohSettings.from_args(args), keys) as io:
         state_pub = control_publisher(io.session, keys.wheel_state)

@@ -35,8 +35,9 @@ from collections import OrderedDict
 from dataclasses import dataclass
 
 from foundation.messages import TorqueCommand, WatchdogState, WheelState
-from wheel_node.actuator import Actuator
+from wheel_node.actuator import Actuator, ActuatorLimits
 from wheel_node.plant import SbwPlant
+from wheel_node.plant import warm as warm_plant
 from wheel_node.sensor import Encoder
 
 NS = 1_000_000_000
@@ -77,6 +78,13 @@ def limits_for_delay(max_loop_delay_s: float, rate_hz: float) -> tuple[float, in
     age = round(max(DEFAULT_WHEEL_PARAMS.max_command_age_s, LIMIT_MARGIN * max_loop_delay_s + LIMIT_HEADROOM_S), 6)
     samples = max(DEFAULT_WHEEL_PARAMS.remembered_samples, math.ceil(age * rate_hz) + 16)
     return age, samples
+
+
+def warm_kernels() -> None:
+    """Compile or load the plant, actuator and encoder kernels (the adapter calls it before its loop)."""
+    warm_plant()
+    Actuator(ActuatorLimits.realistic()).apply(1.0, 1e-3)
+    Encoder().read(0.0)
 
 
 @dataclass

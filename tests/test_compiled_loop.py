@@ -1,0 +1,211 @@
+"""The compiled closed loop (``sim.compiled_loop``) against the Python loop over the same kernels.
+
+- every law, with and without delay (jitter on both paths, the thesis's h(t) on an
+  order-preserving line) and with exact feedback or the encoder + Kalman estimator:
+  the compiled engine reproduces the Python engine (filterpy's estimator there);
+- the same kernels as plain Python (``NUMBA_DISABLE_JIT=1``, a subprocess) give the
+  compiled numbers;
+- the disk cache: a second process loads the kernels instead of compiling them;
+- the process pool: identical results for 1 and 2 workers.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from controller_node.estimator import VelocityEstimator
+from controller_node.registry import controller_names, make_controller
+from foundation.delay import parse_delay
+from handwheel_node.profiles import Sine
+from sim.closed_loop import ClosedLoop, SimConfig, simulate
+from sim.pool import run_ordered
+from wheel_node.plant import SbwPlant
+from wheel_node.sensor import Encoder
+
+REPO = Path(__file__).resolve().parent.parent
+CASES = {
+    "exact": ("none", "none", False, False),
+    "jitter+encoder": ("jitter:0.001:0.004", "const:0.002", True, False),
+    "thesis-ordered": ("thesis", "jitter:0:0.002", False, True),
+}
+
+
+def build(law: str, case: str) -> ClosedLoop:
+    command, sensor, encoder, ordered = CASES[case]
+    return ClosedLoop(
+        SbwPlant(),
+        make_controller(law),
+        Sine(),
+        sensor=Encoder() if encoder else None,
+        estimator=VelocityEstimator() if encoder else None,
+        command_delay=parse_delay(command, seed=3),
+        sensor_delay=parse_delay(sensor, seed=4),
+        ordered_network=ordered,
+    )
+
+
+FIELDS = ("angle", "velocity", "measured_angle", "measured_velocity", "torque_command", "torque_applied", "surface")
+
+
+@pytest.mark.parametrize("case", list(CASES))
+@pytest.mark.parametrize("law", controller_names())
+def test_compiled_engine_reproduces_the_python_loop(law, case):
+    config = SimConfig(1.0)
+    compiled = simulate(build(law, case), config, engine="compiled")
+    python = simulate(build(law, case), config, engine="python")
+    assert (compiled.engine, python.engine) == ("compiled", "python")
+    assert len(compiled.time) == len(python.time)  # the same ticks, up to a divergence if any
+    assert compiled.diverged_at_s == python.diverged_at_s
+    for name in FIELDS:
+        np.testing.assert_allclose(getattr(compiled, name), getattr(python, name), rtol=1e-9, atol=1e-9, err_msg=name)
+    np.testing.assert_array_equal(compiled.loop_delay_s, python.loop_delay_s)
+    np.testing.assert_array_equal(compiled.saturated, python.saturated)
+    assert sorted(compiled.gains) == sorted(python.gains)
+    for name, values in python.gains.items():
+        np.testing.assert_allclose(compiled.gains[name], values, rtol=1e-9, atol=1e-12, err_msg=name)
+    mc, mp = compiled.metrics(), python.metrics()
+    assert mc.rms_error_deg == pytest.approx(mp.rms_error_deg, rel=1e-9)
+    assert mc.rms_torque_nm == pytest.approx(mp.rms_torque_nm, rel=1e-9)
+
+
+def test_exact_feedback_without_estimator_is_bit_identical():
+    a = simulate(build("artdc", "thesis-ordered"), SimConfig(2.0), engine="compiled")
+    b = simulate(build("artdc", "thesis-ordered"), SimConfig(2.0), engine="python")
+    np.testing.assert_array_equal(a.angle, b.angle)
+    np.testing.assert_array_equal(a.torque_applied, b.torque_applied)
+
+
+def test_auto_runs_compiled_and_falls_back_for_a_part_without_kernels():
+    assert simulate(build("adaptive", "exact"), SimConfig(0.01)).engine == "compiled"
+
+    class OtherPlant(SbwPlant):
+        pass
+
+    loop = build("adaptive", "exact")
+    loop.plant = OtherPlant()
+    assert simulate(loop, SimConfig(0.01)).engine == "python"
+    with pytest.raises(ValueError, match="cannot run compiled: plant OtherPlant"):
+        simulate(loop, SimConfig(0.01), engine="compiled")
+    with pytest.raises(ValueError, match="engine must be"):
+        simulate(loop, SimConfig(0.01), engine="fast")  # type: ignore[arg-type]
+
+
+def test_divergence_stops_both_engines_at_the_same_tick():
+    def diverging() -> ClosedLoop:  # the as-written ARTDC under a 50 ms delay blows up
+        return ClosedLoop(
+            SbwPlant(), make_controller("pid", {"kp": 5e4}), Sine(), command_delay=parse_delay("const:0.05")
+        )
+
+    a = simulate(diverging(), SimConfig(5.0), engine="compiled")
+    b = simulate(diverging(), SimConfig(5.0), engine="python")
+    assert a.diverged_at_s is not None
+    assert a.diverged_at_s == b.diverged_at_s and len(a.time) == len(b.time)
+
+
+_PURE_PYTHON_RUN = """
+import json, sys
+sys.path.insert(0, sys.argv[1])
+from tests.test_compiled_loop import build
+from sim.closed_loop import SimConfig, simulate
+from foundation.jit import JIT_ENABLED
+out = {"jit": JIT_ENABLED}
+for law in sys.argv[2].split(","):
+    for case in sys.argv[3].split(","):
+        m = simulate(build(law, case), SimConfig(0.3), engine="compiled").metrics()
+        out[law + "/" + case] = [m.rms_error_deg, m.rms_torque_nm, m.max_error_deg]
+print(json.dumps(out))
+"""
+
+
+def _metrics_in_subprocess(env: dict[str, str]) -> dict:
+    proc = subprocess.run(
+        [sys.executable, "-c", _PURE_PYTHON_RUN, str(REPO), ",".join(controller_names()), ",".join(CASES)],
+        env={**os.environ, **env},
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=True,
+    )
+    return json.loads(proc.stdout)
+
+
+def test_the_same_kernels_as_plain_python_give_the_compiled_numbers():
+    pure = _metrics_in_subprocess({"NUMBA_DISABLE_JIT": "1"})
+    assert pure.pop("jit") is False
+    for key, values in pure.items():
+        law, case = key.split("/")
+        m = simulate(build(law, case), SimConfig(0.3), engine="compiled").metrics()
+        np.testing.assert_allclose(values, [m.rms_error_deg, m.rms_torque_nm, m.max_error_deg], rtol=1e-12)
+
+
+_CACHE_PROBE = """
+import json, sys
+from wheel_node.plant import rk4_step, plant_vector, PlantParams
+rk4_step(plant_vector(PlantParams()), 0.1, 0.0, 0.0, 1.0, 1e-3)
+s = rk4_step.stats
+print(json.dumps({"hits": sum(s.cache_hits.values()), "misses": sum(s.cache_misses.values())}))
+"""
+
+
+def test_a_second_process_loads_the_kernels_instead_of_compiling(tmp_path):
+    env = {**os.environ, "SBW_JIT_CACHE_DIR": str(tmp_path)}
+    runs = [
+        json.loads(
+            subprocess.run(
+                [sys.executable, "-c", _CACHE_PROBE], env=env, capture_output=True, text=True, timeout=600, check=True
+            ).stdout
+        )
+        for _ in range(2)
+    ]
+    assert runs[0] == {"hits": 0, "misses": 1}  # compiled, and written to the cache
+    assert runs[1] == {"hits": 1, "misses": 0}  # loaded
+    assert any(tmp_path.rglob("*.nbi"))
+
+
+def test_the_bootstrapped_cache_serves_the_compiled_loop():
+    probe = (
+        "import json; from sim.compiled_loop import run_loop, warm; warm(); s = run_loop.stats; "
+        "print(json.dumps({'hits': sum(s.cache_hits.values()), 'misses': sum(s.cache_misses.values())}))"
+    )
+    for _ in range(2):  # the first may compile (a changed equation), the second must not
+        proc = subprocess.run(
+            [sys.executable, "-c", probe], cwd=REPO, capture_output=True, text=True, timeout=900, check=True
+        )
+    assert json.loads(proc.stdout) == {"hits": 1, "misses": 0}
+
+
+def _square(x: int) -> int:
+    return x * x
+
+
+def test_pool_keeps_the_order_of_its_inputs():
+    assert run_ordered(_square, list(range(7)), 2) == [x * x for x in range(7)]
+    assert run_ordered(_square, [], 2) == []
+    with pytest.raises(ValueError, match="workers"):
+        run_ordered(_square, [1], 0)
+
+
+def _sbw(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "sbw", *args], cwd=REPO, capture_output=True, text=True, timeout=600, check=False
+    )
+
+
+def test_thesis_runs_are_identical_for_one_and_two_workers():
+    args = ("sim", "thesis-ch3", "--duration", "1", "--no-figures", "--json")
+    one, two = _sbw(*args, "--workers", "1"), _sbw(*args, "--workers", "2")
+    assert one.returncode == two.returncode == 0, one.stderr + two.stderr
+    assert json.loads(one.stdout)["rows"] and one.stdout == two.stdout
+
+
+def test_bad_workers_is_a_usage_error():
+    proc = _sbw("sim", "thesis-ch2", "--workers", "0", "--no-figures")
+    assert proc.returncode == 2
+    assert "--workers" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
