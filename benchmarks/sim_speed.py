@@ -1,8 +1,10 @@
-"""Closed-loop simulation speed: our fixed-step loop against the same loop in python-control and in scipy.
+"""Closed-loop simulation speed: our compiled loop against the same loop in python-control and in scipy.
 
 What it measures, side by side in one run (timings are the best of ``--repeats``):
 
-  (a) ``sim.closed_loop.simulate``: the chapter-2 adaptive law (lambda = 100,
+  (a) ``sim.closed_loop.simulate``, compiled engine (numba, ``sim.compiled_loop``;
+      its kernels loaded from the disk cache before timing: the compile and
+      load times are measured separately, below): the chapter-2 adaptive law (lambda = 100,
       ``AdaptiveController``) tracking th^d = sin(t) over the thesis plant
       (``SbwPlant`` defaults), exact state feedback, controller ZOH at 1 ms,
       plant RK4 in 4 sub-steps, ``--duration`` s (default 20). Reported as
@@ -28,6 +30,16 @@ What it measures, side by side in one run (timings are the best of ``--repeats``
       scipy's 1e-3 / 1e-6). Run over ``--control-duration`` s (default 5);
       ticks are the samples of the 1 ms grid. Setup (building the systems) is
       not timed, as (a) and (b) do not time theirs.
+  (p) today's loop: the same ``simulate`` with ``engine="python"`` (the Python
+      tick over the same kernels, filterpy for an estimator) over the window of
+      (c); (a) must agree with it within 1e-6 relative on RMS error and torque.
+  (s) sweep throughput: ``--sweep-cases`` scenarios (every registered law x
+      command delays 0, 5, 10, 20 ms, ``--sweep-duration`` s each) through
+      ``sim.pool.run_ordered`` on ``--workers`` processes (default every core),
+      pool start included; scenario-seconds simulated per wall second, against
+      (c) run one scenario at a time (its simulated seconds per wall second).
+  (j) JIT: ``python -m sbw.warm`` in a subprocess on an empty cache directory
+      (compiles every kernel) and again on that directory (loads them).
   Agreement: (a) over the window of (b) must match (b) on RMS tracking error
   and RMS torque within 1 % (same sampled-data loop: this validates the fast
   path). (c) is a different loop: continuous-time control (no ZOH, no sample
@@ -36,9 +48,11 @@ What it measures, side by side in one run (timings are the best of ``--repeats``
   Also timed: ``sbw sim thesis-ch2 --no-figures --json`` (all three runs) as a
   subprocess (``python -m sbw``), interpreter start-up included.
 
-Targets: ``sbw sim thesis-ch2`` under 10 s on this 2-core machine, and (a) at
-least 50x the ticks per second of (c), python-control, both for (a) over
-``--duration`` and for (a) over the same window as (c). The issue names
+Targets (issue 12): ``sbw sim thesis-ch2 --no-figures --json`` under 2 s from a
+warm cache (interpreter start, imports and kernel loading included); (a) at least
+50x the ticks per second of (c), python-control, both for (a) over ``--duration``
+and over the same window as (c) (200x is the stretch, printed, not required);
+(a) agrees with (p) within 1e-6; the sweep (s) at least 500x (c). The issue names
 "python-control (input_output_response) or scipy solve_ivp" as the reference;
 the target uses python-control, the whole-loop simulation a user of those tools
 would write; the per-tick solve_ivp ratio (a)/(b) is printed beside it. Exit
@@ -77,7 +91,10 @@ CONTROLLER_PERIOD_S = 1e-3
 PLANT_SUBSTEPS = 4
 LAMBDA = 100.0
 MIN_RATIO = 50.0
-MAX_CLI_S = 10.0
+STRETCH_RATIO = 200.0
+MIN_SWEEP_RATIO = 500.0
+MAX_CLI_S = 2.0
+TODAY_TOLERANCE = 1e-6  # relative, (a) against (p): the compiled loop against the Python loop
 AGREEMENT_TOLERANCE = 0.01  # relative, on RMS error and RMS torque, (a) against (b)
 CONTROL_AGREEMENT_TOLERANCE = 0.05  # relative, (a) against (c): 1 ms ZOH against continuous-time control
 RTOL, ATOL = 1e-8, 1e-10
@@ -95,12 +112,12 @@ def build_loop() -> ClosedLoop:
     return ClosedLoop(SbwPlant(), AdaptiveController(AdaptiveParams(lambda_=LAMBDA)), Sine(1.0, 1.0))
 
 
-def run_ours(duration_s: float) -> tuple[TrackingMetrics, int, float, bool]:
+def run_ours(duration_s: float, engine: str = "compiled") -> tuple[TrackingMetrics, int, float, bool]:
     """One run of ``simulate``: (metrics, ticks, wall s, diverged)."""
     loop = build_loop()
     config = SimConfig(duration_s, CONTROLLER_PERIOD_S, PLANT_SUBSTEPS)
     start = time.perf_counter()
-    result = simulate(loop, config)
+    result = simulate(loop, config, engine=engine)  # type: ignore[arg-type]
     wall = time.perf_counter() - start
     return result.metrics(), len(result.time), wall, result.diverged_at_s is not None
 
@@ -218,12 +235,64 @@ def run_control(duration_s: float, rtol: float, atol: float) -> tuple[TrackingMe
     return metrics, m, wall, diverged, rhs_evaluations[0]
 
 
+SWEEP_DELAYS_S = (0.0, 0.005, 0.01, 0.02)
+
+
+def sweep_case(case: tuple[str, float, float]) -> tuple[float, float]:
+    """One sweep scenario (law, command delay, duration): its (RMS error, RMS torque)."""
+    law, delay, duration = case
+    from controller_node.registry import make_controller
+    from foundation.delay import ConstantDelay
+
+    loop = ClosedLoop(SbwPlant(), make_controller(law), Sine(1.0, 1.0), command_delay=ConstantDelay(delay))
+    m = simulate(loop, SimConfig(duration, CONTROLLER_PERIOD_S, PLANT_SUBSTEPS)).metrics()
+    return m.rms_error_deg, m.rms_torque_nm
+
+
+def run_sweep(cases: int, duration_s: float, workers: int) -> tuple[float, float]:
+    """(wall s, scenario-seconds) of ``cases`` scenarios over ``workers`` processes, pool start included."""
+    from controller_node.registry import controller_names
+    from sim.compiled_loop import warm
+    from sim.pool import run_ordered
+
+    grid = [(law, d, duration_s) for law in controller_names() for d in SWEEP_DELAYS_S]
+    chosen = [grid[i % len(grid)] for i in range(cases)]
+    start = time.perf_counter()
+    run_ordered(sweep_case, chosen, workers, initializer=warm)
+    return time.perf_counter() - start, cases * duration_s
+
+
+def run_jit_times() -> dict[str, Any]:
+    """``python -m sbw.warm`` on an empty cache directory (compile) and again (load), in subprocesses."""
+    import tempfile
+
+    out: dict[str, Any] = {}
+    with tempfile.TemporaryDirectory(prefix="sbw-jit-bench-") as tmp:
+        env = {**os.environ, "SBW_JIT_CACHE_DIR": tmp}
+        for label in ("cold_compile", "warm_load"):
+            start = time.perf_counter()
+            proc = subprocess.run(
+                [sys.executable, "-m", "sbw.warm"], cwd=REPO_ROOT, env=env, capture_output=True, text=True, check=False
+            )
+            out[f"{label}_s"] = time.perf_counter() - start
+            out[f"{label}_detail"] = proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else ""
+            if proc.returncode != 0:
+                out["error"] = proc.stderr.strip()[-500:]
+                break
+    return out
+
+
 def rel_diff(a: float, b: float) -> float:
     return abs(a - b) / max(abs(b), 1e-300)
 
 
 def measure(args: argparse.Namespace) -> dict[str, Any]:
+    from sim.compiled_loop import warm
+
     n = args.repeats
+    start = time.perf_counter()
+    warm()  # load (or compile) the loop kernel before any timing
+    log(f"compiled loop kernel ready in {time.perf_counter() - start:.2f} s")
     ours_full: list[tuple[TrackingMetrics, int, float, bool]] = []
     ours_short: list[tuple[TrackingMetrics, int, float, bool]] = []
     ours_control: list[tuple[TrackingMetrics, int, float, bool]] = []
@@ -240,6 +309,23 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
         ours_control.append(run_ours(args.control_duration))
         log(f"[{i + 1}/{n}] python-control input_output_response, {args.control_duration:g} s")
         controls.append(run_control(args.control_duration, args.control_rtol, args.control_atol))
+    todays = []
+    for i in range(n):
+        log(f"[{i + 1}/{n}] simulate, Python engine (today's loop), {args.control_duration:g} s")
+        todays.append(run_ours(args.control_duration, engine="python"))
+    today = min(todays, key=lambda r: r[2])
+    from sim.pool import default_workers
+
+    workers = args.workers or default_workers()
+    sweeps = []
+    for i in range(n):
+        log(f"[{i + 1}/{n}] sweep: {args.sweep_cases} scenarios x {args.sweep_duration:g} s on {workers} worker(s)")
+        sweeps.append(run_sweep(args.sweep_cases, args.sweep_duration, workers))
+    sweep_wall, sweep_seconds = min(sweeps)
+    jit: dict[str, Any] = {"skipped": args.skip_jit}
+    if not args.skip_jit:
+        log("JIT: python -m sbw.warm on an empty cache (compiles every kernel), then again (loads them)")
+        jit.update(run_jit_times())
     full = min(ours_full, key=lambda r: r[2])
     short = min(ours_short, key=lambda r: r[2])
     same_c = min(ours_control, key=lambda r: r[2])
@@ -277,6 +363,25 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
             "control_time": "continuous",
         },
     }
+    out["today"] = {**side(today, args.control_duration, todays), "engine": "python"}
+    out["agreement_today"] = {
+        "rms_error_rel_diff": rel_diff(same_c[0].rms_error_deg, today[0].rms_error_deg),
+        "rms_torque_rel_diff": rel_diff(same_c[0].rms_torque_nm, today[0].rms_torque_nm),
+        "tolerance": TODAY_TOLERANCE,
+    }
+    out["ratio_today"] = out["ours_control_window"]["steps_per_s"] / out["today"]["steps_per_s"]
+    control_throughput = args.control_duration / ctl[2]  # scenario-seconds per wall second, one at a time
+    out["sweep"] = {
+        "scenarios": args.sweep_cases,
+        "scenario_duration_s": args.sweep_duration,
+        "workers": workers,
+        "wall_s": sweep_wall,
+        "wall_s_all": [w for w, _ in sweeps],
+        "scenario_s_per_wall_s": sweep_seconds / sweep_wall,
+        "python_control_scenario_s_per_wall_s": control_throughput,
+        "ratio": sweep_seconds / sweep_wall / control_throughput,
+    }
+    out["jit"] = jit
     out["scipy"]["rhs_evaluations_per_tick"] = ref[4] / ref[1]
     out["python_control"]["rhs_evaluations_per_tick"] = ctl[4] / max(ctl[1], 1)
     out["ratio_python_control"] = out["ours"]["steps_per_s"] / out["python_control"]["steps_per_s"]
@@ -300,6 +405,8 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
     cli: dict[str, Any] = {"command": "sbw sim thesis-ch2 --no-figures --json", "skipped": args.skip_cli}
     if not args.skip_cli:
         walls, payload, error = [], None, ""
+        log(f"{cli['command']} once untimed, so the kernel cache is warm")
+        run_cli()
         for i in range(n):
             log(f"[{i + 1}/{n}] {cli['command']} (subprocess)")
             wall, payload, error = run_cli()
@@ -336,9 +443,12 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
         "python_control_agrees_within_5pct": agrees(
             out["agreement_python_control"], out["ours_control_window"], out["python_control"]
         ),
+        "agrees_with_todays_loop_within_1e-6": agrees(out["agreement_today"], out["ours_control_window"], out["today"]),
+        "sweep_at_least_500x_python_control": out["sweep"]["ratio"] >= MIN_SWEEP_RATIO,
     }
+    out["stretch_200x_met"] = min(out["ratio_python_control"], out["ratio_python_control_same_window"]) >= STRETCH_RATIO
     if not args.skip_cli:
-        targets["cli_under_10s"] = (
+        targets["cli_under_2s"] = (
             cli.get("error") is None and cli.get("runs") == 3 and not cli.get("diverged") and cli["wall_s"] < MAX_CLI_S
         )
     out["targets"] = targets
@@ -363,6 +473,7 @@ def text(r: dict[str, Any]) -> str:
         (f"(b) solve_ivp per tick, {q['method']} rtol={q['rtol']:g} atol={q['atol']:g}", q),
         (f"(a) simulate, RK4 x{r['plant_substeps']} (same window as c)", sc),
         (f"(c) python-control {pc['version']}, {pc['method']} rtol={pc['rtol']:g} atol={pc['atol']:g}", pc),
+        ("(p) today's loop: simulate, Python engine (same window as c)", r["today"]),
     ):
         lines.append(
             f"{label:<54}{d['duration_s']:>7g}{d['ticks']:>8d}{d['wall_s']:>9.3f}{d['steps_per_s']:>11.0f}"
@@ -394,6 +505,27 @@ def text(r: dict[str, Any]) -> str:
         "  (c) is that run of the whole closed loop, as a user of those tools writes it; (b) only swaps the",
         "  plant integrator inside our own loop, so it is printed for comparison but does not decide the target",
     ]
+    at, sw, j = r["agreement_today"], r["sweep"], r["jit"]
+    lines += [
+        f"agreement (a)/(p) today's loop over {sc['duration_s']:g} s: RMS error differs by "
+        f"{at['rms_error_rel_diff']:.2e}, RMS torque by {at['rms_torque_rel_diff']:.2e} (relative; tolerance "
+        f"{at['tolerance']:g}): {yes[t['agrees_with_todays_loop_within_1e-6']]}; (a) is {r['ratio_today']:.0f}x (p)",
+        f"stretch (a)/(c) >= {STRETCH_RATIO:g}x: {yes[r['stretch_200x_met']]} (not required)",
+        f"sweep: {sw['scenarios']} scenarios x {sw['scenario_duration_s']:g} s on {sw['workers']} worker(s) in "
+        f"{sw['wall_s']:.3f} s wall (pool start included): {sw['scenario_s_per_wall_s']:.0f} scenario-s per wall s; "
+        f"python-control one at a time {sw['python_control_scenario_s_per_wall_s']:.2f}: {sw['ratio']:.0f}x; "
+        f"target >= {MIN_SWEEP_RATIO:g}x: {yes[t['sweep_at_least_500x_python_control']]}",
+    ]
+    if j["skipped"]:
+        lines.append("JIT compile/load: skipped (--skip-jit)")
+    elif j.get("error"):
+        lines.append(f"JIT compile/load: FAILED: {j['error']}")
+    else:
+        lines.append(
+            f"JIT (python -m sbw.warm, interpreter start included): cold cache {j['cold_compile_s']:.1f} s "
+            f"(compiles every kernel: {j['cold_compile_detail']}), warm cache {j['warm_load_s']:.1f} s "
+            f"({j['warm_load_detail']}); paid once per change of an equation, never inside a 1 kHz loop"
+        )
     if c["skipped"]:
         lines.append(f"{c['command']}: skipped (--skip-cli)")
     elif c.get("error"):
@@ -403,7 +535,7 @@ def text(r: dict[str, Any]) -> str:
         lines.append(
             f"{c['command']}: {c['wall_s']:.2f} s wall (best of [{walls}]), {c['runs']} runs"
             + (f", DIVERGED: {c['diverged']}" if c["diverged"] else "")
-            + f"; target < {MAX_CLI_S:g} s: {yes[t['cli_under_10s']]}"
+            + f"; target < {MAX_CLI_S:g} s (warm cache): {yes[t['cli_under_2s']]}"
         )
         if "lambda100_row_matches_ours" in c:
             lines.append(f"  its 'proposed, lambda=100' row equals run (a): {yes[c['lambda100_row_matches_ours']]}")
@@ -427,6 +559,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--control-rtol", type=float, default=RTOL, help=f"rtol of run (c) (default {RTOL:g})")
     parser.add_argument("--control-atol", type=float, default=ATOL, help=f"atol of run (c) (default {ATOL:g})")
     parser.add_argument("--skip-cli", action="store_true", help="do not time the sbw sim thesis-ch2 subprocess")
+    parser.add_argument("--skip-jit", action="store_true", help="do not time the cold compile and warm load")
+    parser.add_argument("--workers", type=int, default=None, help="sweep processes (default: every core)")
+    parser.add_argument("--sweep-cases", type=int, default=40, help="scenarios of the sweep (default 40)")
+    parser.add_argument(
+        "--sweep-duration", type=float, default=20.0, help="simulated seconds of each sweep scenario (default 20)"
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     args = parser.parse_args(argv)
     if args.repeats < 1:

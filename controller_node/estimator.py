@@ -27,7 +27,6 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-from filterpy.kalman import KalmanFilter
 
 EstimatorModel = Literal["cv", "ca"]
 DEFAULT_PSD = {"cv": 30.0, "ca": 1.0e6}  # tuned in the 1 kHz loop, see the module docstring
@@ -73,6 +72,8 @@ class VelocityEstimator:
 
     def reset(self, angle: float | None = None) -> None:
         """Forget everything; with ``angle`` None the filter starts at its first sample."""
+        from filterpy.kalman import KalmanFilter  # imported on first use: the compiled loop does not need it
+
         p = self.params
         kf = KalmanFilter(dim_x=self._dim, dim_z=1, dim_u=1 if p.torque_input else 0)
         kf.x = np.zeros((self._dim, 1))

@@ -223,9 +223,10 @@ def run_compiled(loop: object, config: object) -> dict[str, object]:
     if estimator is not None:
         m = estimator.kalman_matrices(ts)
         dim = len(m["h"])  # type: ignore[arg-type]
-    else:
-        m = VelocityEstimator().kalman_matrices(ts)
+    else:  # unused: placeholders of the kernel's types
         dim = 2
+        m = {"f": np.eye(2), "b": np.zeros(2), "has_input": False, "q": np.zeros((2, 2)), "h": np.zeros(2)}
+        m.update(r=1.0, p0=np.eye(2))
     kf_x, kf_p, kf_init = np.zeros(dim), np.zeros((dim, dim)), np.zeros(1)
     state = np.array([plant.angle, plant.velocity, actuator.torque, 0.0])
     rec = np.empty((12, n))
