@@ -252,7 +252,7 @@ def sweep_case(case: tuple[str, float, float]) -> tuple[float, float]:
 def run_sweep(cases: int, duration_s: float, workers: int) -> tuple[float, float]:
     """(wall s, scenario-seconds) of ``cases`` scenarios over ``workers`` processes, pool start included."""
     from controller_node.registry import controller_names
-    from sim.compiled_loop import warm
+    from sim.closed_loop import warm_compiled as warm
     from sim.pool import run_ordered
 
     grid = [(law, d, duration_s) for law in controller_names() for d in SWEEP_DELAYS_S]
@@ -287,7 +287,7 @@ def rel_diff(a: float, b: float) -> float:
 
 
 def measure(args: argparse.Namespace) -> dict[str, Any]:
-    from sim.compiled_loop import warm
+    from sim.closed_loop import warm_compiled as warm
 
     n = args.repeats
     start = time.perf_counter()

@@ -113,7 +113,7 @@ def _workers(args: argparse.Namespace) -> int:
 
 def _run_all(runs: Sequence[tuple[Any, Any]], workers: int) -> list[Any]:
     """Each (spec, conditions) run, over ``workers`` processes; outcomes in the order of ``runs``."""
-    from sim.compiled_loop import warm
+    from sim.closed_loop import warm_compiled as warm
     from sim.pool import map_ordered
     from sim.scenarios import run_pair
 

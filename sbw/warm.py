@@ -14,7 +14,7 @@ import time
 def warm_all() -> dict[str, float]:
     """Seconds spent on each group of kernels (compiling on a cold cache, loading on a warm one)."""
     from controller_node.kernels import warm as warm_laws
-    from sim.compiled_loop import warm as warm_loop
+    from sim.closed_loop import warm_compiled as warm_loop
     from wheel_node.wheel import warm_kernels as warm_wheel
 
     spent = {}

@@ -302,3 +302,11 @@ _RECORDED = (
     "surface",
     "loop_delay_s",
 )
+
+
+def warm_compiled() -> None:
+    """Compile or load the compiled loop's kernel (every law, delay, encoder and estimator branch is in it)."""
+    from controller_node.adaptive import AdaptiveController
+    from handwheel_node.profiles import Sine
+
+    simulate(ClosedLoop(SbwPlant(), AdaptiveController(), Sine()), SimConfig(0.002), engine="compiled")

@@ -286,17 +286,3 @@ def run_compiled(loop: object, config: object) -> dict[str, object]:
         "saturated": saturated[:done],
         "gains": {name: gains[i, :done] for i, name in enumerate(law.GAINS)} if stepped else {},
     }
-
-
-def warm() -> None:
-    """Compile or load the loop kernel (every law, delay, encoder and estimator branch is in it)."""
-    from handwheel_node.profiles import Sine
-    from sim.closed_loop import ClosedLoop, SimConfig, simulate
-
-    simulate(ClosedLoop(SbwPlant(), _any_law(), Sine()), SimConfig(0.002), engine="compiled")
-
-
-def _any_law() -> object:
-    from controller_node.adaptive import AdaptiveController
-
-    return AdaptiveController()

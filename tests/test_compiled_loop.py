@@ -171,7 +171,8 @@ def test_a_second_process_loads_the_kernels_instead_of_compiling(tmp_path):
 
 def test_the_bootstrapped_cache_serves_the_compiled_loop():
     probe = (
-        "import json; from sim.compiled_loop import run_loop, warm; warm(); s = run_loop.stats; "
+        "import json; from sim.compiled_loop import run_loop; from sim.closed_loop import warm_compiled; "
+        "warm_compiled(); s = run_loop.stats; "
         "print(json.dumps({'hits': sum(s.cache_hits.values()), 'misses': sum(s.cache_misses.values())}))"
     )
     for _ in range(2):  # the first may compile (a changed equation), the second must not
