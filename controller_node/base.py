@@ -97,7 +97,8 @@ class ControlLaw(ABC):
     @property
     def compiled(self) -> bool:
         """True when the law's equations are a kernel the compiled loop can call (``law_id``)."""
-        return isinstance(getattr(type(self), "law_id", None), int) and type(self)._law is ControlLaw._law
+        overridden = type(self)._law is not ControlLaw._law or "_law" in vars(self)  # e.g. a test's spy
+        return isinstance(getattr(type(self), "law_id", None), int) and not overridden
 
     def reset(self) -> None:
         """Return every internal state (adaptive gains, integrators) to its initial value."""
