@@ -253,12 +253,12 @@ def run_sweep(cases: int, duration_s: float, workers: int) -> tuple[float, float
     """(wall s, scenario-seconds) of ``cases`` scenarios over ``workers`` processes, pool start included."""
     from controller_node.registry import controller_names
     from sim.closed_loop import warm_compiled as warm
-    from sim.pool import run_ordered
+    from sim.pool import map_ordered
 
     grid = [(law, d, duration_s) for law in controller_names() for d in SWEEP_DELAYS_S]
     chosen = [grid[i % len(grid)] for i in range(cases)]
     start = time.perf_counter()
-    run_ordered(sweep_case, chosen, workers, initializer=warm)
+    map_ordered(sweep_case, chosen, workers, initializer=warm)
     return time.perf_counter() - start, cases * duration_s
 
 

@@ -169,9 +169,17 @@ def _simulate_compiled(loop: ClosedLoop, config: SimConfig, progress: Progress |
         saturated=out["saturated"],  # type: ignore[arg-type]
         gains=out["gains"],  # type: ignore[arg-type]
         diverged_at_s=diverged_at,
+        lost_at_s=out["lost_at"],  # type: ignore[arg-type]
+        lost_reason=None if out["lost_at"] is None else _loss_reason(config, bool(out["lost_by_divergence"])),
         engine="compiled",
         **recorded,
     )
+
+
+def _loss_reason(config: SimConfig, by_divergence: bool) -> str:
+    if by_divergence:
+        return f"|th'| beyond {config.divergence_velocity_rad_s:g} rad/s"
+    return f"|th - th^d| beyond {config.loss_error_deg:g} deg"
 
 
 def _reset(loop: ClosedLoop) -> None:

@@ -52,6 +52,9 @@ def run_loop(
     ts: float,
     substeps: int,
     divergence: float,
+    loss_rad: float,
+    stop_on_loss: bool,
+    lost: np.ndarray,  # out: [lost at (NaN: never), 1 if by divergence]
     plant: np.ndarray,
     plant_state: np.ndarray,  # [th, th', applied torque, last command], in and out
     law_id: int,
@@ -162,7 +165,14 @@ def run_loop(
             th, w = rk4_step(plant, th, w, t_sub, applied, h)
         if not abs(w) < divergence:  # also catches NaN
             done, diverged = k + 1, True
+            if math.isnan(lost[0]):
+                lost[0], lost[1] = t + ts, 1.0
             break
+        if math.isnan(lost[0]) and not abs(rec[ANGLE, k] - ref_angle) <= loss_rad:  # the state at t_k
+            lost[0], lost[1] = t, 0.0
+            if stop_on_loss:
+                done = k + 1
+                break
     plant_state[0], plant_state[1], plant_state[2], plant_state[3] = th, w, applied, last_command
     return done, diverged
 
@@ -234,12 +244,16 @@ def run_compiled(loop: object, config: object) -> dict[str, object]:
     gains = np.full((len(law.GAINS), n), np.nan)
     sensor_buf, sensor_hdr = new_line(n + 1)
     command_buf, command_hdr = new_line(n + 1)
+    lost = np.array([np.nan, 0.0])
     done, diverged = run_loop(
         n,
         float(t0),
         float(ts),
         int(cfg.plant_substeps),  # type: ignore[attr-defined]
         float(cfg.divergence_velocity_rad_s),  # type: ignore[attr-defined]
+        math.radians(cfg.loss_error_deg),  # type: ignore[attr-defined]
+        bool(cfg.stop_on_loss),  # type: ignore[attr-defined]
+        lost,
         plant.vector,
         state,
         int(law.law_id),
@@ -282,6 +296,8 @@ def run_compiled(loop: object, config: object) -> dict[str, object]:
     return {
         "ticks": int(done),
         "diverged": bool(diverged),
+        "lost_at": None if np.isnan(lost[0]) else float(lost[0]),
+        "lost_by_divergence": bool(lost[1]),
         "rec": rec[:, :done],
         "saturated": saturated[:done],
         "gains": {name: gains[i, :done] for i, name in enumerate(law.GAINS)} if stepped else {},

@@ -25,7 +25,7 @@ from controller_node.registry import controller_names, make_controller
 from foundation.delay import parse_delay
 from handwheel_node.profiles import Sine
 from sim.closed_loop import ClosedLoop, SimConfig, simulate
-from sim.pool import run_ordered
+from sim.pool import map_ordered
 from wheel_node.plant import SbwPlant
 from wheel_node.sensor import Encoder
 
@@ -107,6 +107,7 @@ def test_divergence_stops_both_engines_at_the_same_tick():
     b = simulate(diverging(), SimConfig(5.0), engine="python")
     assert a.diverged_at_s is not None
     assert a.diverged_at_s == b.diverged_at_s and len(a.time) == len(b.time)
+    assert (a.lost_at_s, a.lost_reason) == (b.lost_at_s, b.lost_reason)
 
 
 _PURE_PYTHON_RUN = """
@@ -187,10 +188,10 @@ def _square(x: int) -> int:
 
 
 def test_pool_keeps_the_order_of_its_inputs():
-    assert run_ordered(_square, list(range(7)), 2) == [x * x for x in range(7)]
-    assert run_ordered(_square, [], 2) == []
+    assert map_ordered(_square, list(range(7)), 2) == [x * x for x in range(7)]
+    assert map_ordered(_square, [], 2) == []
     with pytest.raises(ValueError, match="workers"):
-        run_ordered(_square, [1], 0)
+        map_ordered(_square, [1], 0)
 
 
 def _sbw(*args: str) -> subprocess.CompletedProcess[str]:
@@ -210,3 +211,15 @@ def test_bad_workers_is_a_usage_error():
     proc = _sbw("sim", "thesis-ch2", "--workers", "0", "--no-figures")
     assert proc.returncode == 2
     assert "--workers" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("stop", [False, True])
+def test_loss_of_the_wheel_is_the_same_in_both_engines(stop):
+    def losing() -> ClosedLoop:  # the as-written ASMC loses the wheel under 20 ms of command delay
+        return ClosedLoop(SbwPlant(), make_controller("asmc"), Sine(), command_delay=parse_delay("const:0.02"))
+
+    config = SimConfig(5.0, stop_on_loss=stop)
+    a, b = simulate(losing(), config, engine="compiled"), simulate(losing(), config, engine="python")
+    assert b.lost_at_s is not None
+    assert (a.lost_at_s, a.lost_reason, a.diverged_at_s) == (b.lost_at_s, b.lost_reason, b.diverged_at_s)
+    assert len(a.time) == len(b.time)
