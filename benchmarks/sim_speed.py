@@ -35,7 +35,7 @@ What it measures, side by side in one run (timings are the best of ``--repeats``
       (c); (a) must agree with it within 1e-6 relative on RMS error and torque.
   (s) sweep throughput: ``--sweep-cases`` scenarios (every registered law x
       command delays 0, 5, 10, 20 ms, ``--sweep-duration`` s each) through
-      ``sim.pool.run_ordered`` on ``--workers`` processes (default every core),
+      ``sim.pool.map_ordered`` on ``--workers`` processes (default every core),
       pool start included; scenario-seconds simulated per wall second, against
       (c) run one scenario at a time (its simulated seconds per wall second).
   (j) JIT: ``python -m sbw.warm`` in a subprocess on an empty cache directory

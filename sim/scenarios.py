@@ -114,7 +114,7 @@ def run(spec: RunSpec, conditions: Conditions, progress: Callable[[float], None]
 
 
 def run_pair(run_and_conditions: tuple[RunSpec, Conditions]) -> RunOutcome:
-    """``run(spec, conditions)`` of one picklable argument (for ``sim.pool.run_ordered``)."""
+    """``run(spec, conditions)`` of one picklable argument (for ``sim.pool.map_ordered``)."""
     spec, conditions = run_and_conditions
     return run(spec, conditions)
 
