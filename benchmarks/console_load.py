@@ -1,10 +1,12 @@
 """Does the 1 kHz loop keep up with the operator console open in a browser? Measured side by side.
 
 Starts the wheel, controller, hand-wheel and console nodes (as ``sbw demo``
-does), then measures the wheel's deadline-miss ratio and sample-to-actuation
+does), then measures the wheel's deadline-miss ratios (wheel-local: its tick late; end to end: a
+sample's command not applied before the next sample) and sample-to-actuation
 delay over ``--duration`` s twice: with nobody on the console page, then with
 a real headless Chromium (software WebGL) showing it and the console streaming
-to it. Target (issue 4, from issue 3): deadline misses < 0.5 % with the browser.
+to it. Target (issue 4, from issue 3; issue 13 for end to end): deadline misses < 0.5 % with the
+browser, both ratios. Exit status 1 on a miss.
 
 Here the browser runs on the same 2 cores as the loop, the worst case; an
 operator would normally open the page on another machine.
@@ -79,6 +81,7 @@ def main() -> int:
             else None
         ),
         "target_met_with_browser": with_browser["deadline_miss_ratio"] < 0.005,
+        "e2e_target_met_with_browser": with_browser["e2e_deadline_miss_ratio"] < 0.005,
     }
     if args.json:
         print(json.dumps(result))
@@ -86,12 +89,14 @@ def main() -> int:
         for name, w in (("without browser", without), ("with browser", with_browser)):
             print(
                 f"{name:<16} deadline misses {100 * w['deadline_miss_ratio']:6.3f} % "
-                f"of {w['ticks_released']:.0f} ticks, "
+                f"of {w['ticks_released']:.0f} ticks (end-to-end {100 * w['e2e_deadline_miss_ratio']:6.3f} % "
+                f"of {w['e2e_samples']:.0f} samples), "
                 f"loop delay p50 {w['loop_delay_p50_ms']:.3f} ms p99 {w['loop_delay_p99_ms']:.3f} ms, "
                 f"RMS error {w['rms_error_deg']:.3f} deg"
             )
-        print(f"target (misses < 0.5 % with the browser): {'met' if result['target_met_with_browser'] else 'NOT met'}")
-    return 0 if result["target_met_with_browser"] else 1
+        for key, label in (("target_met_with_browser", "wheel-local"), ("e2e_target_met_with_browser", "end-to-end")):
+            print(f"target ({label} misses < 0.5 % with the browser): {'met' if result[key] else 'NOT met'}")
+    return 0 if result["target_met_with_browser"] and result["e2e_target_met_with_browser"] else 1
 
 
 if __name__ == "__main__":

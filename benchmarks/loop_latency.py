@@ -6,14 +6,16 @@
 (b) the SBW loop: the wheel, controller and hand-wheel nodes as separate
     processes, the chapter-2 adaptive law tracking sin(t) at 1 kHz, for
     ``--duration`` s: the wheel's sample-to-actuation delay (its own clock) and
-    its deadline-miss ratio (ticks completing after release + period).
+    two deadline-miss ratios: wheel-local (its ticks completing after release +
+    period) and end to end (samples whose command was not applied before the
+    next sample, the loop's real deadline at 1 kHz; ``wheel_node.wheel``).
 
 Both run in the same conditions: with ``--rt-priority`` > 0 (the default) the
 nodes hold the CPUs' wake-up latency at 0 (``foundation.runtime.hold_cpu_wakeup_latency``)
 and so does this script, for the floor and the loop alike.
 
-Targets (issue 3): loop p50 <= 1.5 x raw RTT p50 + 0.3 ms; deadline misses < 0.5 %.
-Exit status 0 when both hold. ``--json`` prints one JSON object.
+Targets (issue 3): loop p50 <= 1.5 x raw RTT p50 + 0.3 ms; deadline misses < 0.5 %, wheel-local
+and (issue 13) end to end. Exit status 0 when all hold, 1 otherwise. ``--json`` prints one JSON object.
 """
 
 from __future__ import annotations
@@ -221,6 +223,7 @@ def main() -> int:
     checks = {
         "loop_p50_within_1.5x_rtt_plus_0.3ms": loop["loop_delay_p50_ms"] <= budget_ms,  # type: ignore[operator]
         "deadline_misses_below_0.5pct": loop["deadline_miss_ratio"] < 0.005,  # type: ignore[operator]
+        "e2e_deadline_misses_below_0.5pct": loop["e2e_deadline_miss_ratio"] < 0.005,  # type: ignore[operator]
     }
     result = {
         "raw_round_trip": floor,
@@ -240,7 +243,8 @@ def main() -> int:
             f"(b) SBW loop sample->actuation ({loop['topology']}, {loop['duration_s']:g} s, "
             f"{loop['commands_applied']} commands): p50 {loop['loop_delay_p50_ms']:.3f} ms, "
             f"p99 {loop['loop_delay_p99_ms']:.3f} ms, max {loop['loop_delay_max_ms']:.3f} ms; "
-            f"deadline misses {100 * loop['deadline_miss_ratio']:.3f} % of {loop['ticks_released']} ticks; "  # type: ignore[operator]
+            f"deadline misses: wheel-local {100 * loop['deadline_miss_ratio']:.3f} % of {loop['ticks_released']:.0f} "  # type: ignore[operator]
+            f"ticks, end-to-end {100 * loop['e2e_deadline_miss_ratio']:.3f} % of {loop['e2e_samples']:.0f} samples; "  # type: ignore[operator]
             f"RMS error {loop['rms_error_deg']:.3f} deg"
         )
         print(

@@ -101,6 +101,11 @@ def artdc_bound_ms(gains: Mapping[str, object]) -> float:
     return delay_bounds(params).artdc_max_delay_s * 1e3
 
 
+def _percent(metrics: Mapping[str, float], name: str) -> str:
+    """A ratio metric as a percentage; '-' until the node reports it (never a made-up 0 %)."""
+    return f"{100 * metrics[name]:.2f} %" if name in metrics else "-"
+
+
 def status_markdown(alive: set[str], status: dict[str, NodeStatus], state: WheelState | None, bound_ms: float) -> str:
     def mark(node: str) -> str:
         return f"{node} {'●' if node in alive else '○'}"
@@ -111,7 +116,8 @@ def status_markdown(alive: set[str], status: dict[str, NodeStatus], state: Wheel
     lines = [
         "**Nodes** " + " · ".join(mark(n) for n in ("wheel", "controller", "handwheel")),
         f"**Watchdog** {state.watchdog if state else '?'} · **law** {controller.state if controller else '?'}",
-        f"**Loop** {m.get('rate_hz', 0.0):.0f} Hz · misses {100 * m.get('deadline_miss_ratio', 0.0):.2f} %",
+        f"**Loop** {m.get('rate_hz', 0.0):.0f} Hz · misses {_percent(m, 'deadline_miss_ratio')} wheel, "
+        f"{_percent(m, 'e2e_deadline_miss_ratio')} end-to-end",
         f"**Delay** p50 {m.get('loop_delay_p50_ms', 0.0):.2f} ms · p99 {m.get('loop_delay_p99_ms', 0.0):.2f} ms",
         f"**ARTDC bound** (Lemma 3.3) {bound_ms:.3g} ms"
         + (" · exceeded" if m.get("loop_delay_p99_ms", 0.0) > bound_ms else " · within"),

@@ -300,7 +300,7 @@ def _supervise(args: argparse.Namespace, observer: Any, group: Any, stop: thread
 
 
 def _measure(args: argparse.Namespace, observer: Any, stop: threading.Event) -> dict[str, Any]:
-    from sbw.evaluation import deadline_miss_ratio, engaged, live_run
+    from sbw.evaluation import deadline_miss_ratio, e2e_deadline_miss_ratio, engaged, live_run
 
     before = observer.status("wheel")
     observer.clear()
@@ -309,7 +309,10 @@ def _measure(args: argparse.Namespace, observer: Any, stop: threading.Event) -> 
     snap = observer.snapshot()
     controller = snap.status["controller"].state if "controller" in snap.status else args.controller
     result: dict[str, Any] = live_run(engaged(snap.states)).summary(controller)
-    result["deadline_miss_ratio"] = None if after is None else deadline_miss_ratio(before, after)
+    if after is None:
+        raise UsageError(f"no wheel status in {args.duration:g} s of measurement: no deadline ratios")
+    result["deadline_miss_ratio"] = deadline_miss_ratio(before, after)  # wheel-local: its tick late
+    result["e2e_deadline_miss_ratio"] = e2e_deadline_miss_ratio(before, after)  # command not applied by the next
     result["topology"] = args.topology
     result["secure"] = args.secure
     result["duration_s"] = args.duration
@@ -344,7 +347,7 @@ def _live(observer: Any, group: Any, stop: threading.Event) -> None:
             f"t={wheel.metrics.get('plant_time_s', 0.0) if wheel else 0.0:7.1f}s  "
             f"{s['controller']:<8} RMS err {s['rms_error_deg']:6.3f} deg  max {s['max_error_deg']:6.3f}  "
             f"tau {s['rms_torque_nm']:6.2f} Nm  delay p50 {delay['p50'] or 0:5.2f} ms  "
-            f"misses {100 * (wheel.metrics.get('deadline_miss_ratio', 0.0) if wheel else 0.0):5.2f}%  "
+            f"misses {_percent(wheel, 'deadline_miss_ratio')} (e2e {_percent(wheel, 'e2e_deadline_miss_ratio')})  "
             f"wheel {wheel.state if wheel else '?'}  alive {','.join(sorted(snap.alive))}",
             flush=True,
         )
@@ -359,6 +362,13 @@ def _text(r: dict[str, Any]) -> str:
         f"RMS error {r['rms_error_deg']:.3f} deg (max {r['max_error_deg']:.3f}), "
         f"RMS torque {r['rms_torque_nm']:.3f} Nm\n"
         f"loop delay p50 {d['p50']:.3f} ms, p99 {d['p99']:.3f} ms, max {d['max']:.3f} ms; "
-        f"deadline misses {100 * (r['deadline_miss_ratio'] or 0):.3f} %"
+        f"deadline misses: wheel-local {100 * r['deadline_miss_ratio']:.3f} %, "
+        f"end-to-end {100 * r['e2e_deadline_miss_ratio']:.3f} %"
         + ("\ninjected: " + ", ".join(f"{k} {v}" for k, v in injected.items()) if injected else "")
     )
+
+
+def _percent(status: Any, metric: str) -> str:
+    """A ratio from a node's status as a percentage, '-' when the status or the metric is missing."""
+    value = status.metrics.get(metric) if status else None
+    return "-" if value is None else f"{100 * value:.2f}%"

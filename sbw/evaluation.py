@@ -4,7 +4,9 @@ Pure (no Zenoh). The wheel node reports, for each command it applied, the
 tracking error of the sample that command answered (true angle of sample k
 minus the reference the controller used for k) and its loop delay (sample ->
 actuation on the wheel's clock); each applied command counts once. No clock
-alignment between nodes is needed.
+alignment between nodes is needed. Deadline ratios come from the wheel's status counters over a
+window: wheel-local (its tick late) and end to end (a sample's command not applied before the
+next sample); a window without ticks is a ValueError, never 0 %.
 
 For sim-to-network parity, ``replay_inputs`` pairs each answered sample's
 plant time with the reference (angle, velocity, acceleration) carried by the
@@ -54,10 +56,28 @@ def counter_delta(before: NodeStatus | None, after: NodeStatus, name: str) -> fl
     return after.counters.get(name, 0.0) - (before.counters.get(name, 0.0) if before else 0.0)
 
 
-def deadline_miss_ratio(before: NodeStatus | None, after: NodeStatus) -> float | None:
-    """The wheel's missed deadlines over its released ticks (skipped ones included) between two statuses."""
+def deadline_miss_ratio(before: NodeStatus | None, after: NodeStatus) -> float:
+    """The wheel's missed deadlines over its released ticks (skipped ones included) between two statuses.
+
+    Wheel-local: a tick whose sample-and-publish finished after the next release. ValueError if no
+    tick was released in the window (an empty run has no ratio, not 0 %).
+    """
     released = counter_delta(before, after, "ticks") + counter_delta(before, after, "skipped_deadlines")
-    return counter_delta(before, after, "deadline_misses") / released if released > 0 else None
+    if released <= 0:
+        raise ValueError("no wheel ticks released in the window: no deadline-miss ratio")
+    return counter_delta(before, after, "deadline_misses") / released
+
+
+def e2e_deadline_miss_ratio(before: NodeStatus | None, after: NodeStatus) -> float:
+    """End to end: the wheel samples whose command was not applied before the next sample, between two statuses.
+
+    Counted by ``WheelCore`` on the wheel's clock from the first applied command on. ValueError if no
+    sample was counted in the window.
+    """
+    counted = counter_delta(before, after, "e2e_deadline_samples")
+    if counted <= 0:
+        raise ValueError("no wheel samples after the loop closed in the window: no end-to-end deadline ratio")
+    return counter_delta(before, after, "e2e_deadline_misses") / counted
 
 
 def wheel_window(before: NodeStatus | None, after: NodeStatus, states: Sequence[WheelState]) -> dict[str, float]:
@@ -68,8 +88,10 @@ def wheel_window(before: NodeStatus | None, after: NodeStatus, states: Sequence[
     delays_ms = run.loop_delay_s * 1e3
     p50, p99 = np.percentile(delays_ms, [50, 99])
     return {
-        "deadline_miss_ratio": deadline_miss_ratio(before, after) or 0.0,
+        "deadline_miss_ratio": deadline_miss_ratio(before, after),
+        "e2e_deadline_miss_ratio": e2e_deadline_miss_ratio(before, after),
         "ticks_released": counter_delta(before, after, "ticks") + counter_delta(before, after, "skipped_deadlines"),
+        "e2e_samples": counter_delta(before, after, "e2e_deadline_samples"),
         "commands_applied": counter_delta(before, after, "commands_applied"),
         "loop_delay_p50_ms": float(p50),
         "loop_delay_p99_ms": float(p99),

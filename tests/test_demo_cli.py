@@ -32,6 +32,7 @@ SUMMARY_KEYS = {
     "rms_torque_nm",
     "loop_delay_ms",
     "deadline_miss_ratio",
+    "e2e_deadline_miss_ratio",
     "samples",
     "controller",
 }
@@ -122,12 +123,15 @@ def check_summary(demo: Demo) -> dict:
     result = json.loads(lines[0])
     assert isinstance(result, dict)
     assert set(result) >= SUMMARY_KEYS, sorted(SUMMARY_KEYS - set(result))
-    for key in ("rms_error_deg", "max_error_deg", "rms_torque_nm", "deadline_miss_ratio"):
+    for key in ("rms_error_deg", "max_error_deg", "rms_torque_nm", "deadline_miss_ratio", "e2e_deadline_miss_ratio"):
         assert isinstance(result[key], int | float) and math.isfinite(result[key]), (key, result[key])
     assert set(result["loop_delay_ms"]) >= {"p50", "p99", "max"}
     delay = result["loop_delay_ms"]
     assert 0.0 < delay["p50"] <= delay["p99"] <= delay["max"], delay
     assert 0.0 <= result["deadline_miss_ratio"] <= 1.0
+    assert 0.0 <= result["e2e_deadline_miss_ratio"] <= 1.0
+    wheel = result["node_status"]["wheel"]["counters"]
+    assert wheel["e2e_deadline_samples"] > 100 and 0 <= wheel["e2e_deadline_misses"] <= wheel["e2e_deadline_samples"]
     assert isinstance(result["samples"], int) and result["samples"] > 100, result["samples"]
     assert result["controller"] == "adaptive"
     assert 0.0 <= result["rms_error_deg"] <= result["max_error_deg"]

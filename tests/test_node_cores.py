@@ -321,6 +321,42 @@ def test_tracking_error_is_true_angle_of_the_sample_minus_the_reference():
 # --- ControllerCore ---------------------------------------------------------------------------------------
 
 
+def test_e2e_deadline_counts_samples_whose_command_missed_the_next_sample():
+    """From the first applied command on: each sample counts once, at the next sample; a miss unless answered."""
+    core = WheelCore()
+    for k in range(3):  # waiting: nothing counted
+        core.sample(T0 + k * MS)
+    assert (core.counters.e2e_deadline_samples, core.e2e_deadline_miss_ratio) == (0, None)
+    now = T0 + 3 * MS
+    state = core.sample(now)
+    pattern = [True, True, False, True, False, False, True]  # answered before the next sample?
+    for answered in pattern:
+        if answered:
+            assert core.on_command(command_for(state, 1.0), now + MS // 2) is None
+        now += MS
+        late = state
+        state = core.sample(now)
+        if not answered:  # its command arrives after the next sample: applied, but too late for the deadline
+            assert core.on_command(command_for(late, 1.0), now + MS // 4) is None
+    # the sample taken before the first command (seq 4 is answered by it) is counted too
+    assert core.counters.e2e_deadline_samples == len(pattern)
+    assert core.counters.e2e_deadline_misses == pattern.count(False)
+    assert core.e2e_deadline_miss_ratio == pytest.approx(3 / 7)
+
+
+def test_e2e_deadline_counts_a_rejected_command_and_the_watchdog_fault_as_misses():
+    core, _, now = engaged_wheel()
+    state = core.sample(now + MS)  # seq 2; the first sample was answered in time
+    assert core.on_command(command_for(state, 1.0, sample_stamp_ns=state.stamp_ns + 1), now + MS + 1) is not None
+    core.sample(now + 2 * MS)  # seq 2 missed: its only command was rejected
+    for k in range(3, 100):  # no commands: the watchdog trips, every sample misses
+        core.check_watchdog(now + k * MS)
+        core.sample(now + k * MS)
+    assert core.state == "fault"
+    assert core.counters.e2e_deadline_samples == 99  # seq 1 (in time), seq 2 (rejected), seq 3-99 (none)
+    assert core.counters.e2e_deadline_misses == 98
+
+
 def wheel_state(seq: int, stamp_ns: int, angle: float, watchdog: str = "engaged") -> WheelState:
     return WheelState(seq=seq, stamp_ns=stamp_ns, measured_angle_rad=angle, true_angle_rad=angle, watchdog=watchdog)
 

@@ -2,8 +2,9 @@
 
 Every period (1 kHz by default, absolute deadlines) it publishes a wheel-state
 sample; between samples it sleeps on the torque input and applies a command
-the moment one arrives. Status at 10 Hz: rate, lateness, deadline misses,
-loop delay percentiles, watchdog state, counters.
+the moment one arrives. Status at 10 Hz: rate, lateness, deadline misses
+(wheel-local: this loop's tick finishing late; end-to-end: a sample's command not applied before
+the next sample, from ``WheelCore``), loop delay percentiles, watchdog state, counters.
 """
 
 from __future__ import annotations
@@ -76,9 +77,11 @@ def run(args: argparse.Namespace, stop: threading.Event) -> int:
                 t_rate, ticks_at = time.monotonic(), rate.ticks
                 p50, p99, late_max = rate.lateness_ns.summary()
                 d50, d99, d_max = delays.summary()
+                e2e = core.e2e_deadline_miss_ratio
                 io.publish_status(
                     core.state,
                     {
+                        **({} if e2e is None else {"e2e_deadline_miss_ratio": e2e}),
                         "rate_hz": measured_rate,
                         "lateness_p50_us": p50 / 1e3,
                         "lateness_p99_us": p99 / 1e3,

@@ -22,6 +22,12 @@ never reaches the actuator. Both limits bound the loop delay the wheel accepts
 (200 ms and 512 samples at 1 kHz by default); ``limits_for_delay`` sizes them
 for the delay range a run is meant to cover.
 
+End-to-end deadline. The loop's real deadline at 1 kHz is the next sample: from the first
+applied command on, each sample whose command (the one answering it) was not applied before the
+next sample was taken is counted in ``e2e_deadline_misses`` (of ``e2e_deadline_samples``), on
+this node's clock. Beside the adapter's wheel-local misses (its own tick finishing late), this
+counts the whole sample -> controller -> actuation path.
+
 Watchdog. Engaged, if no command is applied for ``watchdog_timeout_s`` the
 wheel goes to "fault": the actuator's safe state, an active short circuit of
 the motor, i.e. a pure damping torque -c th' (no commanded torque). The next
@@ -87,6 +93,8 @@ class WheelCounters:
     rejected_out_of_order: int = 0
     rejected_too_old: int = 0
     watchdog_trips: int = 0
+    e2e_deadline_samples: int = 0  # samples followed by another one since the loop closed
+    e2e_deadline_misses: int = 0  # of those, the ones whose command was not applied before the next
 
     @property
     def rejected(self) -> int:
@@ -164,6 +172,9 @@ class WheelCore:
     def sample(self, now_ns: int) -> WheelState:
         """Integrate up to now, read the encoder, and stamp a new wheel-state sample."""
         self.advance(now_ns)
+        if self.state != "waiting":  # the previous sample's deadline is now
+            self.counters.e2e_deadline_samples += 1
+            self.counters.e2e_deadline_misses += int(self.command.sample_seq != self._seq)
         self._seq += 1
         self._samples[self._seq] = (now_ns, self.plant.angle)
         if len(self._samples) > self.params.remembered_samples:
@@ -204,6 +215,12 @@ class WheelCore:
             self.plant.step(self.plant_time_s, torque, h)
             self.plant_time_s += h
             remaining -= h
+
+    @property
+    def e2e_deadline_miss_ratio(self) -> float | None:
+        """End-to-end misses over the samples counted so far; None before the loop closed."""
+        c = self.counters
+        return c.e2e_deadline_misses / c.e2e_deadline_samples if c.e2e_deadline_samples else None
 
     def take_new_delays(self) -> list[tuple[int, float]]:
         """(sample seq, loop delay s) of the commands applied since the last call."""
