@@ -1,59 +1,103 @@
-"""Velocity estimation from the encoder: Kalman estimator against a plain finite difference.
+"""Velocity estimation from the encoder: the Kalman filters against the best simple differentiators.
 
-What it measures: the RMS error (rad/s) of the pinion-velocity estimate against
-the true plant velocity, for ``controller_node.estimator.VelocityEstimator``
-and for the backward finite difference ``finite_difference_velocity`` of the
-same quantised, noisy encoder samples (``wheel_node.sensor.Encoder``, 12 bit,
-seeded) at 1 kHz. The chapter-2 adaptive law (lambda = 100) tracks
-th^d = sin(t) over the thesis plant for ``--duration`` s (default 20).
+What it measures (definitions in ``sim.estimator_comparison``): the RMS error (rad/s) against the
+true plant velocity and the lag (ms, at the reference frequency) of each estimator's velocity, on
+the same samples of the 12-bit encoder (``wheel_node.sensor.Encoder``, seeded) at 1 kHz, and what
+each estimator does to the closed loop when it drives the law.
 
-  (i)  in the loop: ``ClosedLoop(sensor=Encoder(), estimator=VelocityEstimator())``;
-       KF = ``measured_velocity`` (the estimate the controller used),
-       FD = finite difference of that run's ``sensor_angle``;
-  (ii) offline: the exact-feedback run's true angle is sampled by a fresh
-       Encoder and filtered by a fresh VelocityEstimator (``step(z, dt, tau)``
-       with the torque held over the previous period) and by finite difference.
-The first ``--skip`` samples (default 100, 0.1 s) are left out of every RMS
-(filter start-up). Every row is compared with FD on the same samples. Rows:
-the default ``EstimatorParams()`` (model "cv", torque_input False, q = 30
-(rad/s^2)^2/Hz), marked, and the other models each at its own tuned process
-noise PSD q (``MODELS``): "ca" at q = 1e6 (rad/s^3)^2/Hz (the value that keeps
-the lambda = 100 law stable in the loop), "cv" + torque_input at q = 30
-(rad/s^2)^2/Hz; the other fields stay at their defaults. q is printed per row.
+  (A) same samples: the chapter-2 adaptive law (lambda = 100) tracks sin(t) for ``--duration`` s
+      with the nodes' default estimator in the loop ("cv", as ``sbw demo`` runs); every estimator is
+      stepped over that run's encoder angles and applied torques: the "disturbance" Kalman filter
+      (ours), the default (its output equals what the loop used), the three simple filters each at
+      its best setting on these very samples (first-order low-pass of the backward difference,
+      alpha-beta, causal Savitzky-Golay) and the backward difference; then ours with its nominal
+      J_hat, B_hat off by +-20 % / +-50 %.
+  (A') the same comparison on the samples of the loop with ours in it.
+  (B) in the loop: the default, ours and each simple filter at its in-loop best setting (least
+      tracking error of the adaptive law over a small grid) drive five laws (adaptive, PID, tuned
+      ARTDC and AROLC, ASMC) without delay, and the adaptive law behind a 0.6 ms command delay
+      (about the live loop's median): tracking RMS error (whole run, and after the first 2 s),
+      RMS torque, velocity RMS error.
+  (C) tuning: ours's q is the process-noise PSD of least velocity error (geometric mean over three
+      laws) on other samples (encoder seed ``--seed`` + 1, the default estimator in the loop).
 
-Target: the default KF's velocity RMS error at least 3x lower than FD's in the
-loop measurement (i). Exit status 0 when met, 1 otherwise. Deterministic
-(seeded encoder noise): no timing, so no repeats.
+The first ``--skip`` s (default 0.5) are left out of every velocity RMS and lag (filter start-up).
+Targets (issue 13), exit status 1 on a miss:
+  - (A) ours >= 2x lower velocity RMS error than the best simple filter, and no more lag than it;
+  - (B) the nodes' default follows the measurement: ours is the default only if it tracks no worse
+    than the current default for every law and case, and no simple filter tracks better than the
+    default for every law and case;
+  - (C) ours's q is the tuned optimum (within 5 % of the optimum's error).
+Deterministic (seeded encoder noise): no timing, so no repeats. About two minutes.
 
-Run: ``cd /work/main && PYTHONPATH=. python benchmarks/kf_velocity.py [--json]``
+Run: ``.venv/bin/python benchmarks/kf_velocity.py [--duration 20] [--json]``
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
-from dataclasses import replace
+from collections.abc import Callable
+from dataclasses import asdict, replace
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from controller_node.adaptive import AdaptiveController, AdaptiveParams
-from controller_node.estimator import EstimatorParams, VelocityEstimator, finite_difference_velocity
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from controller_node.estimator import EstimatorParams, VelocityEstimator
+from controller_node.registry import make_controller, resolve_gains
+from controller_node.velocity_filters import (
+    AlphaBeta,
+    AlphaBetaParams,
+    AngleVelocityEstimator,
+    CausalSavitzkyGolay,
+    LowPassDifference,
+    LowPassParams,
+    SavitzkyGolayParams,
+)
+from foundation.delay import ConstantDelay, DelayModel, NoDelay
 from handwheel_node.profiles import Sine
 from sbw.cli import emit
 from sim.closed_loop import ClosedLoop, SimConfig, SimResult, simulate
+from sim.estimator_comparison import (
+    Samples,
+    backward_difference,
+    best_alpha_beta,
+    best_low_pass,
+    best_savitzky_golay,
+    lag_s,
+    rms_error,
+    run_estimator,
+)
 from wheel_node.plant import SbwPlant
 from wheel_node.sensor import Encoder, EncoderParams
 
-CONTROLLER_PERIOD_S = 1e-3
-LAMBDA = 100.0
-MIN_RATIO = 3.0
-# (label, EstimatorParams fields); rows without process_noise_psd use the default's q (the default row itself)
-MODELS: tuple[tuple[str, dict[str, Any]], ...] = (
-    ("ca", {"model": "ca", "torque_input": False, "process_noise_psd": 1.0e6}),  # (rad/s^3)^2/Hz
-    ("cv", {"model": "cv", "torque_input": False}),
-    ("cv+torque_input", {"model": "cv", "torque_input": True, "process_noise_psd": 30.0}),  # (rad/s^2)^2/Hz
-)
+PERIOD_S = 1e-3
+OMEGA_RAD_S = 1.0  # the reference sin(t)
+MIN_RATIO = 2.0
+TUNE_TOLERANCE = 0.05
+TUNE_GRID = tuple(float(q) for q in 10.0 ** np.arange(-2.0, 2.01, 0.25))
+LAWS = (("adaptive", ""), ("pid", ""), ("artdc", "tuned"), ("arolc", "tuned"), ("asmc", ""))
+TUNE_LAWS = LAWS[:3]
+LIVE_LIKE_DELAY_S = 6e-4
+OURS = EstimatorParams(model="disturbance")
+OURS_NAME, DEFAULT_NAME = "Kalman disturbance (ours)", "Kalman default"
+# in-loop grids of the simple filters (settings that can close a lambda = 100 loop at all)
+LOOP_GRIDS: dict[str, tuple[tuple[str, Callable[[], AngleVelocityEstimator]], ...]] = {
+    "low-pass of backward diff.": tuple(
+        (f"T={1e3 * t:g} ms", lambda t=t: LowPassDifference(LowPassParams(t))) for t in (1e-3, 2e-3, 4e-3, 8e-3, 16e-3)
+    ),
+    "alpha-beta": tuple(
+        (f"alpha={a:g} beta={a * a / (2 - a):.3g}", lambda a=a: AlphaBeta(AlphaBetaParams(a, a * a / (2.0 - a))))
+        for a in (0.1, 0.2, 0.4, 0.8)
+    ),
+    "Savitzky-Golay, causal": tuple(
+        (f"N={n} p={p}", lambda n=n, p=p: CausalSavitzkyGolay(SavitzkyGolayParams(n, p)))
+        for n, p in ((4, 1), (8, 1), (16, 1), (16, 2), (32, 2))
+    ),
+}
 
 
 def log(message: str) -> None:
@@ -61,149 +105,253 @@ def log(message: str) -> None:
     sys.stderr.flush()
 
 
-def model_label(p: EstimatorParams) -> str:
-    return p.model + ("+torque_input" if p.torque_input else "")
-
-
-def run_loop(duration_s: float, encoder: Encoder | None, estimator: VelocityEstimator | None) -> SimResult:
+def record(
+    law: tuple[str, str],
+    duration_s: float,
+    seed: int,
+    estimator: AngleVelocityEstimator | None = None,
+    delay: DelayModel | None = None,
+) -> SimResult:
+    name, preset = law
     loop = ClosedLoop(
         SbwPlant(),
-        AdaptiveController(AdaptiveParams(lambda_=LAMBDA)),
-        Sine(1.0, 1.0),
-        sensor=encoder,
-        estimator=estimator,
+        make_controller(name, resolve_gains(name, preset)),
+        Sine(1.0, OMEGA_RAD_S),
+        sensor=Encoder(EncoderParams(seed=seed)),
+        estimator=estimator or VelocityEstimator(),
+        command_delay=delay or NoDelay(),
     )
-    return simulate(loop, SimConfig(duration_s, CONTROLLER_PERIOD_S))
+    return simulate(loop, SimConfig(duration_s, PERIOD_S))
 
 
-def rms_error(estimate: np.ndarray, truth: np.ndarray, skip: int) -> float:
-    err = np.asarray(estimate)[skip:] - np.asarray(truth)[skip:]
-    err = err[np.isfinite(err)]
-    return float(np.sqrt(np.mean(np.square(err)))) if err.size else float("nan")
+def samples_of(result: SimResult) -> Samples:
+    held = np.concatenate(([0.0], result.torque_command[:-1]))  # what the actuator applied over [t_{k-1}, t_k]
+    return Samples(result.sensor_angle, held, result.velocity, PERIOD_S)
 
 
-def row(
-    label: str, params: EstimatorParams, default: bool, kf: np.ndarray, fd: np.ndarray, truth: np.ndarray, skip: int
-) -> dict[str, Any]:
-    kf_rms, fd_rms = rms_error(kf, truth, skip), rms_error(fd, truth, skip)
+def law_label(law: tuple[str, str]) -> str:
+    return law[0] + (f" {law[1]}" if law[1] else "")
+
+
+def scored(name: str, setting: str, velocity: np.ndarray, s: Samples, skip: int) -> dict[str, Any]:
     return {
-        "model": label,
-        "default": default,
-        "process_noise_psd": params.q,
-        "kf_rms_rad_s": kf_rms,
-        "fd_rms_rad_s": fd_rms,
-        "fd_over_kf": fd_rms / kf_rms if kf_rms > 0.0 else float("inf"),
-        "samples": max(0, len(truth) - skip),
+        "estimator": name,
+        "setting": setting,
+        "rms_rad_s": rms_error(velocity, s.true_velocity, skip),
+        "lag_ms": 1e3 * lag_s(velocity, s.true_velocity, PERIOD_S, skip, OMEGA_RAD_S),
+    }
+
+
+def compare(result: SimResult, skip: int, in_loop: str) -> dict[str, Any]:
+    """Every estimator on one run's samples; ``in_loop`` names the estimator that ran in it."""
+    s = samples_of(result)
+    lp, ab, sg = best_low_pass(s, skip), best_alpha_beta(s, skip), best_savitzky_golay(s, skip)
+    candidates = [
+        (OURS_NAME, f"q={OURS.q:g} (Nm/s)^2/Hz", VelocityEstimator(OURS)),
+        (DEFAULT_NAME, f"{EstimatorParams().model}, q={EstimatorParams().q:g}", VelocityEstimator()),
+        ("low-pass of backward diff.", f"T={1e3 * lp.time_constant_s:.2f} ms", LowPassDifference(lp)),
+        ("alpha-beta", f"alpha={ab.alpha:.4f} beta={ab.beta:.2e}", AlphaBeta(ab)),
+        ("Savitzky-Golay, causal", f"N={sg.window} p={sg.degree}", CausalSavitzkyGolay(sg)),
+    ]
+    rows = []
+    for name, setting, estimator in candidates:
+        velocity = run_estimator(estimator, s)
+        if name == in_loop and not np.array_equal(velocity, result.measured_velocity):
+            raise RuntimeError(f"stepping {name} over the run did not reproduce the loop's estimate")
+        rows.append(scored(name, setting, velocity, s, skip))
+    rows.append(scored("backward difference", "-", backward_difference(s.measured_angle, PERIOD_S), s, skip))
+    for field, factor in (("inertia_nominal_kgm2", 1.2), ("inertia_nominal_kgm2", 0.8),
+                          ("damping_nominal_nms", 1.5), ("damping_nominal_nms", 0.5)):  # fmt: skip
+        params = replace(OURS, **{field: factor * getattr(OURS, field)})
+        label = f"ours, {'J' if field.startswith('inertia') else 'B'}_hat x{factor:g}"
+        rows.append(scored(label, f"q={params.q:g}", run_estimator(VelocityEstimator(params), s), s, skip))
+    ours = rows[0]
+    best = min(rows[2:5], key=lambda r: r["rms_rad_s"])
+    return {
+        "in_loop": in_loop,
+        "rows": rows,
+        "best_simple": best["estimator"],
+        "ratio": best["rms_rad_s"] / ours["rms_rad_s"],
+        "lag_no_more": ours["lag_ms"] <= best["lag_ms"],
+    }
+
+
+def loop_row(law: tuple[str, str], delay_label: str, name: str, setting: str, r: SimResult, skip: int) -> dict:
+    m = r.metrics()
+    return {
+        "law": law_label(law),
+        "delay": delay_label,
+        "estimator": name,
+        "setting": setting,
+        "diverged_at_s": r.diverged_at_s,
+        "rms_error_deg": m.rms_error_deg if r.diverged_at_s is None else float("inf"),
+        "rms_error_after_2s_deg": float(
+            np.sqrt(np.mean(np.degrees(r.angle - r.reference_angle)[round(2.0 / PERIOD_S) :] ** 2))
+        ),
+        "rms_torque_nm": m.rms_torque_nm,
+        "velocity_rms_rad_s": rms_error(r.measured_velocity, r.velocity, skip),
+    }
+
+
+def in_loop(duration_s: float, seed: int, skip: int) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """(grid rows of the simple filters on the adaptive law, the rows of every candidate on every case)."""
+    grid_rows = []
+    candidates: list[tuple[str, str, Callable[[], AngleVelocityEstimator]]] = [
+        (DEFAULT_NAME, f"{EstimatorParams().model}, q={EstimatorParams().q:g}", VelocityEstimator),
+        (OURS_NAME, f"q={OURS.q:g}", lambda: VelocityEstimator(OURS)),
+    ]
+    for name, grid in LOOP_GRIDS.items():
+        tried = []
+        for setting, factory in grid:
+            log(f"(B) in-loop grid: {name} {setting}")
+            tried.append(
+                (loop_row(LAWS[0], "none", name, setting, record(LAWS[0], duration_s, seed, factory()), skip), factory)
+            )
+        grid_rows += [row for row, _ in tried]
+        best_row, best_factory = min(tried, key=lambda t: t[0]["rms_error_deg"])
+        candidates.append((name, best_row["setting"], best_factory))
+    cases = [(law, NoDelay(), "none") for law in LAWS]
+    cases.append((LAWS[0], ConstantDelay(LIVE_LIKE_DELAY_S), f"const {1e3 * LIVE_LIKE_DELAY_S:g} ms"))
+    rows = []
+    for law, delay, delay_label in cases:
+        for name, setting, factory in candidates:
+            log(f"(B) in the loop: {law_label(law)}, delay {delay_label}, {name}")
+            rows.append(
+                loop_row(law, delay_label, name, setting, record(law, duration_s, seed, factory(), delay), skip)
+            )
+    return grid_rows, rows
+
+
+def tracks_no_worse(rows: list[dict[str, Any]], name: str, than: str) -> dict[str, bool]:
+    """Per case: does ``name`` track at least as well as ``than`` in the loop?"""
+    by = {(r["law"], r["delay"], r["estimator"]): r["rms_error_deg"] for r in rows}
+    cases = sorted({(r["law"], r["delay"]) for r in rows})
+    return {f"{law}, delay {delay}": by[law, delay, name] <= by[law, delay, than] for law, delay in cases}
+
+
+def tune(duration_s: float, seed: int, skip: int) -> dict[str, Any]:
+    runs = []
+    for law in TUNE_LAWS:
+        log(f"(C) tuning samples: {law_label(law)}, encoder seed {seed}")
+        runs.append(samples_of(record(law, duration_s, seed)))
+
+    def objective(q: float) -> float:
+        params = replace(OURS, process_noise_psd=q)
+        errors = [rms_error(run_estimator(VelocityEstimator(params), s), s.true_velocity, skip) for s in runs]
+        return float(np.exp(np.mean(np.log(errors))))
+
+    curve = [(q, objective(q)) for q in TUNE_GRID]
+    best_q, best_error = min(curve, key=lambda c: c[1])
+    ours_error = objective(OURS.q)
+    return {
+        "laws": [law_label(law) for law in TUNE_LAWS],
+        "encoder_seed": seed,
+        "curve": [{"q": q, "geomean_rms_rad_s": e} for q, e in curve],
+        "optimum_q": best_q,
+        "optimum_rms_rad_s": best_error,
+        "ours_q": OURS.q,
+        "ours_rms_rad_s": ours_error,
+        "ours_is_optimum": ours_error <= (1.0 + TUNE_TOLERANCE) * best_error,
     }
 
 
 def measure(args: argparse.Namespace) -> dict[str, Any]:
-    default = EstimatorParams()
-    encoder_params = EncoderParams(seed=args.seed)
-    dt = CONTROLLER_PERIOD_S
-    # default first, then the other models
-    models = sorted(MODELS, key=lambda m: model_label(replace(default, **m[1])) != model_label(default))
-
-    in_loop = []
-    for label, fields in models:
-        params = replace(default, **fields)
-        log(f"in the loop: encoder + KF {label}, {args.duration:g} s")
-        result = run_loop(args.duration, Encoder(encoder_params), VelocityEstimator(params))
-        fd = finite_difference_velocity(result.sensor_angle, dt)
-        r = row(label, params, params == default, result.measured_velocity, fd, result.velocity, args.skip)
-        metrics = result.metrics()
-        r.update(
-            diverged_at_s=result.diverged_at_s,
-            loop_rms_error_deg=metrics.rms_error_deg,
-            loop_rms_torque_nm=metrics.rms_torque_nm,
-        )
-        in_loop.append(r)
-
-    log(f"offline: exact-feedback run, {args.duration:g} s")
-    exact = run_loop(args.duration, None, None)
-    encoder = Encoder(encoder_params)
-    samples = np.array([encoder.read(float(angle)) for angle in exact.angle])
-    fd = finite_difference_velocity(samples, dt)
-    held = np.concatenate(([0.0], exact.torque_applied[:-1]))  # torque held over [t_{k-1}, t_k]
-    offline = []
-    for label, fields in models:
-        params = replace(default, **fields)
-        log(f"offline: KF {label}")
-        kf = VelocityEstimator(params)
-        estimate = np.array([kf.step(float(z), dt, float(tau))[1] for z, tau in zip(samples, held, strict=True)])
-        offline.append(row(label, params, params == default, estimate, fd, exact.velocity, args.skip))
-    exact_metrics = exact.metrics()
-
-    target_row = in_loop[0]
-    met = bool(target_row["default"] and target_row["diverged_at_s"] is None and target_row["fd_over_kf"] >= MIN_RATIO)
+    skip = round(args.skip / PERIOD_S)
+    log(f"(A) recording: adaptive, sin(t), {args.duration:g} s, encoder seed {args.seed}, default estimator")
+    same = compare(record(LAWS[0], args.duration, args.seed), skip, DEFAULT_NAME)
+    log("(A') recording: the same with ours in the loop")
+    own = compare(record(LAWS[0], args.duration, args.seed, VelocityEstimator(OURS)), skip, OURS_NAME)
+    grid_rows, loop_rows = in_loop(args.duration, args.seed, skip)
+    ours_no_worse = tracks_no_worse(loop_rows, OURS_NAME, DEFAULT_NAME)
+    simple_dominates = {name: all(tracks_no_worse(loop_rows, name, DEFAULT_NAME).values()) for name in LOOP_GRIDS}
+    ours_should_be_default = all(ours_no_worse.values())
+    tuning = tune(args.duration, args.seed + 1, skip)
+    targets = {
+        f"(A) ours >= {MIN_RATIO:g}x lower velocity error than the best simple filter ({same['best_simple']})": (
+            same["ratio"] >= MIN_RATIO
+        ),
+        "(A) ours no more lag than that filter": same["lag_no_more"],
+        "(B) the default follows the measurement (ours default iff it tracks no worse everywhere)": (
+            (EstimatorParams().model == OURS.model) == ours_should_be_default
+        ),
+        "(B) no simple filter tracks better than the default everywhere": not any(simple_dominates.values()),
+        "(C) ours's q is the tuned optimum": tuning["ours_is_optimum"],
+    }
     return {
         "duration_s": args.duration,
-        "controller_period_s": dt,
-        "skipped_samples": args.skip,
-        "encoder": {
-            "counts_per_rev": encoder_params.counts_per_rev,
-            "resolution_rad": encoder_params.resolution_rad,
-            "noise_std_rad": encoder_params.noise_std_rad,
-            "seed": encoder_params.seed,
-        },
-        "default_estimator": {
-            "model": model_label(default),
-            "process_noise_psd": default.q,
-            "measurement_variance": default.measurement_variance,
-        },
-        "in_loop": in_loop,
-        "offline": offline,
-        "offline_exact_run": {"diverged_at_s": exact.diverged_at_s, "rms_error_deg": exact_metrics.rms_error_deg},
-        "target": f"default KF >= {MIN_RATIO:g}x lower than FD, in the loop",
-        "ratio": target_row["fd_over_kf"],
-        "passed": met,
+        "skip_s": args.skip,
+        "encoder": asdict(EncoderParams(seed=args.seed)),
+        "ours": {**asdict(OURS), "q": OURS.q},
+        "default": {**asdict(EstimatorParams()), "q": EstimatorParams().q},
+        "same_samples": same,
+        "own_loop_samples": own,
+        "in_loop_grid": grid_rows,
+        "in_loop": loop_rows,
+        "ours_tracks_no_worse_than_default": ours_no_worse,
+        "simple_filter_tracks_better_everywhere": simple_dominates,
+        "tuning": tuning,
+        "targets": targets,
+        "passed": all(targets.values()),
     }
 
 
+def comparison_text(title: str, c: dict[str, Any]) -> list[str]:
+    lines = [title, f"{'estimator':<30}{'setting':<30}{'RMS rad/s':>10}{'lag ms':>9}"]
+    lines += [f"{x['estimator']:<30}{x['setting']:<30}{x['rms_rad_s']:>10.4f}{x['lag_ms']:>9.2f}" for x in c["rows"]]
+    lines.append(f"best simple filter: {c['best_simple']}; ours {c['ratio']:.2f}x lower")
+    return [*lines, ""]
+
+
 def text(r: dict[str, Any]) -> str:
-    enc, d = r["encoder"], r["default_estimator"]
+    enc = r["encoder"]
     lines = [
-        f"velocity RMS error vs the true plant velocity, adaptive law (lambda={LAMBDA:g}), sin(t), "
-        f"{r['duration_s']:g} s at {1.0 / r['controller_period_s']:g} Hz",
-        f"encoder: {enc['counts_per_rev']} counts/rev (LSB {enc['resolution_rad']:.3e} rad), "
-        f"noise std {enc['noise_std_rad']:g} rad, seed {enc['seed']}; "
-        f"first {r['skipped_samples']} samples skipped (filter start-up)",
-        f"default estimator: {d['model']}, q = {d['process_noise_psd']:g}; other rows: each model at its own tuned q",
-        "  (q is a PSD: (rad/s^2)^2/Hz, white acceleration, for cv; (rad/s^3)^2/Hz, white jerk, for ca)",
+        f"adaptive (lambda=100), sin(t), {r['duration_s']:g} s at 1 kHz, encoder {enc['counts_per_rev']} counts/rev "
+        f"+ {enc['noise_std_rad']:g} rad noise (seed {enc['seed']}); velocity RMS and lag after {r['skip_s']:g} s",
         "",
-        f"{'measurement':<13}{'KF model':<22}{'q':>9}{'KF rad/s':>10}{'FD rad/s':>10}{'FD/KF':>8}   loop",
     ]
-    for name, rows in (("(i) in loop", r["in_loop"]), ("(ii) offline", r["offline"])):
-        for x in rows:
-            label = x["model"] + (" (default)" if x["default"] else "")
-            if name.startswith("(i)"):
-                loop = f"RMS err {x['loop_rms_error_deg']:.3f} deg, RMS tau {x['loop_rms_torque_nm']:.2f} Nm"
-                if x["diverged_at_s"] is not None:
-                    loop += f", DIVERGED at {x['diverged_at_s']:.3f} s"
-            else:
-                loop = "exact-feedback run, encoder only observes"
-            lines.append(
-                f"{name:<13}{label:<22}{x['process_noise_psd']:>9g}{x['kf_rms_rad_s']:>10.4f}{x['fd_rms_rad_s']:>10.4f}"
-                f"{x['fd_over_kf']:>7.2f}x   {loop}"
-            )
+    lines += comparison_text("(A) same samples, the default estimator in the loop", r["same_samples"])
+    lines += comparison_text("(A') same samples, ours in the loop", r["own_loop_samples"])
     lines += [
-        "",
-        f"target: {r['target']}: {r['ratio']:.2f}x -> " + ("PASS" if r["passed"] else "FAIL"),
+        "(B) each estimator in the loop (its velocity drives the law); simple filters at their in-loop best:",
+        "    " + "; ".join(f"{x['estimator']} {x['setting']}: {x['rms_error_deg']:.4f} deg" for x in r["in_loop_grid"]),
+        f"{'law':<14}{'delay':<14}{'estimator':<30}{'setting':<22}{'RMS err deg':>12}{'after 2 s':>10}"
+        f"{'RMS tau Nm':>11}{'vel rad/s':>10}",
     ]
+    for x in r["in_loop"]:
+        err = f"{x['rms_error_deg']:.4f}" if x["diverged_at_s"] is None else f"LOST {x['diverged_at_s']:.2f}s"
+        lines.append(
+            f"{x['law']:<14}{x['delay']:<14}{x['estimator']:<30}{x['setting']:<22}{err:>12}"
+            f"{x['rms_error_after_2s_deg']:>10.4f}{x['rms_torque_nm']:>11.3f}{x['velocity_rms_rad_s']:>10.4f}"
+        )
+    worse = [case for case, ok in r["ours_tracks_no_worse_than_default"].items() if not ok]
+    lines += [
+        f"ours tracks worse than the default in: {', '.join(worse) or 'none'}",
+        "",
+    ]
+    t = r["tuning"]
+    lines += [
+        f"(C) tuning ours's q on {', '.join(t['laws'])} (encoder seed {t['encoder_seed']}): geometric-mean RMS rad/s",
+        "    " + "  ".join(f"{c['q']:.3g}:{c['geomean_rms_rad_s']:.4f}" for c in t["curve"]),
+        f"    optimum q={t['optimum_q']:.3g} ({t['optimum_rms_rad_s']:.4f}); ours q={t['ours_q']:g} "
+        f"({t['ours_rms_rad_s']:.4f})",
+        "",
+    ]
+    lines += [f"target {name}: {'met' if ok else 'NOT met'}" for name, ok in r["targets"].items()]
+    lines.append("PASS" if r["passed"] else "FAIL")
     return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--duration", type=float, default=20.0, help="simulated seconds (default 20)")
-    parser.add_argument("--skip", type=int, default=100, help="start-up samples left out of the RMS (default 100)")
-    parser.add_argument("--seed", type=int, default=0, help="encoder noise seed (default 0)")
+    parser.add_argument("--duration", type=float, default=20.0, help="simulated seconds per run (default 20)")
+    parser.add_argument("--skip", type=float, default=0.5, help="start-up seconds left out (default 0.5)")
+    parser.add_argument("--seed", type=int, default=0, help="encoder noise seed of (A), (B) (default 0; (C): +1)")
     parser.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     args = parser.parse_args(argv)
-    if args.duration <= 0.0:
-        parser.error("--duration must be positive")
-    if args.skip < 0 or args.skip >= round(args.duration / CONTROLLER_PERIOD_S):
-        parser.error("--skip must be >= 0 and shorter than the run")
+    if args.duration < 5.0:
+        parser.error("--duration must be at least 5 s (a fraction of a reference period is no lag measurement)")
+    if not 0.0 <= args.skip < args.duration / 2:
+        parser.error("--skip must be >= 0 and under half the run")
     result = measure(args)
     emit(result, args.json, text)
     return 0 if result["passed"] else 1

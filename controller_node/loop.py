@@ -3,7 +3,9 @@
 No clock, no I/O: the adapter passes decoded messages and monotonic times.
 
 Per sample: dt is the interval between sample stamps (the wheel's clock,
-clamped to [0, ``max_dt_s``]); the Kalman estimator takes the encoder angle,
+clamped to [0, ``max_dt_s``]); the Kalman estimator takes the encoder angle
+and the torque the wheel reports applying at that sample (its actuator's
+output: the command in force, after the limits, or the watchdog's safe state),
 the law takes the estimated angle and velocity and the newest reference.
 Without any reference yet no command is produced; with a reference older
 than ``reference_timeout_s`` the law holds its last angle with zero
@@ -115,7 +117,7 @@ class ControllerCore:
         self._last_sample = state
         self.counters.samples += 1
         dt = 0.0 if last is None else min(max((state.stamp_ns - last.stamp_ns) / NS, 0.0), self.params.max_dt_s)
-        angle, velocity = self.estimator.step(state.measured_angle_rad, dt)
+        angle, velocity = self.estimator.step(state.measured_angle_rad, dt, state.applied_torque_nm)
         reference = self._fresh_reference(now_ns)
         if reference is None:
             self.counters.no_reference += 1

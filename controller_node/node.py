@@ -13,6 +13,7 @@ import argparse
 import threading
 import time
 
+from controller_node.estimator import EstimatorParams
 from controller_node.loop import ControllerCore, ControllerLoopParams
 from controller_node.registry import parse_gains
 from foundation.keys import Keys
@@ -25,7 +26,13 @@ from foundation.zenoh_settings import ZenohSettings
 
 def run(args: argparse.Namespace, stop: threading.Event) -> int:
     request_realtime("controller", args.rt_priority)
-    core = ControllerCore(args.controller, parse_gains(args.gain), params=ControllerLoopParams(), preset=args.preset)
+    core = ControllerCore(
+        args.controller,
+        parse_gains(args.gain),
+        estimator=EstimatorParams(model=args.estimator),
+        params=ControllerLoopParams(),
+        preset=args.preset,
+    )
     keys = Keys(args.vehicle)
     with node_io("controller", ZenohSettings.from_args(args), keys) as io:
         torque_pub = control_publisher(io.session, keys.torque_command)

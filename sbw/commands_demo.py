@@ -27,7 +27,7 @@ from typing import Any
 
 from foundation.delay_grammar import DELAY_HELP
 from sbw.cli_common import UsageError, emit
-from sbw.commands_nodes import CONTROLLERS, PROFILE_HELP, add_gain_arg, add_rt_priority_arg
+from sbw.commands_nodes import CONTROLLERS, PROFILE_HELP, add_estimator_arg, add_gain_arg, add_rt_priority_arg
 
 ENGAGE_TIMEOUT_S = 30.0
 RELAY_START_TIMEOUT_S = 30.0  # a relay's port listens once Python and numpy are loaded: seconds on a busy machine
@@ -39,6 +39,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("demo", help="run the three nodes over Zenoh on this machine (the main job)")
     p.add_argument("--controller", choices=CONTROLLERS, default="adaptive", help="control law (default adaptive)")
     add_gain_arg(p)
+    add_estimator_arg(p)
     p.add_argument("--profile", default="sine", help=PROFILE_HELP)
     p.add_argument("--topology", choices=("p2p", "routed"), default=None, help="p2p mesh (default) or via a router")
     p.add_argument("--secure", action="store_true", help="routed, mutual TLS, passwords, access control (test CA)")
@@ -80,7 +81,7 @@ def node_commands(args: argparse.Namespace, wheel_limits: tuple[float, int]) -> 
     limits = ["--max-command-age", repr(age), "--remembered-samples", str(samples)]
     commands = {
         "wheel": ["wheel", "--rate", str(args.rate), "--initial-angle", str(args.initial_angle), *limits, *rt, *common],
-        "controller": ["controller", *law, *gains, *rt, *common],
+        "controller": ["controller", *law, *gains, "--estimator", args.estimator, *rt, *common],
         "handwheel": ["handwheel", "--profile", args.profile, "--rate", str(args.rate), *rt, *common],
     }
     if not args.no_console:

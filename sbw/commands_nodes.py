@@ -14,6 +14,7 @@ from collections.abc import Callable
 from foundation.zenoh_settings import LOOPBACK, ROUTER_PORT, ZenohSettings, add_zenoh_args
 
 CONTROLLERS = ("adaptive", "asmc", "artdc", "arolc", "pid")  # controller_node.registry.CONTROLLERS (tested)
+ESTIMATOR_MODELS, DEFAULT_ESTIMATOR = ("cv", "ca", "disturbance"), "cv"  # controller_node.estimator (tested)
 PROFILE_HELP = (
     "sine[:A[:W]], step[:A[:P]], chirp[:A[:F0[:F1[:T]]]], hold[:A], manual[:A], trace:FILE (default sine = sin(t))"
 )
@@ -22,6 +23,15 @@ PROFILE_HELP = (
 def add_gain_arg(p: argparse.ArgumentParser) -> None:
     p.add_argument("--preset", default="", help="a named gain set of the law (artdc, arolc: tuned)")
     p.add_argument("--gain", action="append", default=[], metavar="NAME=VALUE", help="override a gain of the law")
+
+
+def add_estimator_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--estimator",
+        choices=ESTIMATOR_MODELS,
+        default=DEFAULT_ESTIMATOR,
+        help=f"Kalman model of the velocity estimate (default {DEFAULT_ESTIMATOR}; see controller_node.estimator)",
+    )
 
 
 def add_rt_priority_arg(p: argparse.ArgumentParser, default: int = 0) -> None:
@@ -60,6 +70,7 @@ def controller_args(p: argparse.ArgumentParser) -> None:
     add_rt_priority_arg(p)
     p.add_argument("--controller", choices=CONTROLLERS, default="adaptive", help="control law (default adaptive)")
     add_gain_arg(p)
+    add_estimator_arg(p)
 
 
 def handwheel_args(p: argparse.ArgumentParser) -> None:

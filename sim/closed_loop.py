@@ -4,7 +4,8 @@ Fixed step and deterministic. Each controller period Ts (zero-order hold):
   1. sense     the sensor samples the plant (exact th, th' or the encoder's th)
                and sends it on the sensor delay line;
   2. estimate  the newest delivered sample updates the Kalman estimator
-               (update(None) if nothing new arrived);
+               (update(None) if nothing new arrived), with the torque the
+               actuator applies at t_k (the one the wheel node reports);
   3. control   the law computes tau from the measurement and th^d(t);
   4. actuate   tau is sent on the command delay line with the time of the
                sample it answers; the plant advances Ts in ``plant_substeps``
@@ -24,7 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from controller_node.base import ControlLaw
-from controller_node.estimator import VelocityEstimator
+from controller_node.velocity_filters import AngleVelocityEstimator
 from foundation.delay import DelayModel, NoDelay
 from foundation.signals import Measurement
 from handwheel_node.profiles import ReferenceProfile
@@ -67,7 +68,7 @@ class ClosedLoop:
     reference: ReferenceProfile
     actuator: Actuator = field(default_factory=Actuator)
     sensor: Encoder | None = None
-    estimator: VelocityEstimator | None = None
+    estimator: AngleVelocityEstimator | None = None
     command_delay: DelayModel = field(default_factory=NoDelay)
     sensor_delay: DelayModel = field(default_factory=NoDelay)
     ordered_network: bool = False  # order-preserving delay lines (TCP, the netdelay relay), see sim.network
@@ -142,7 +143,8 @@ def simulate(loop: ClosedLoop, config: SimConfig | None = None, progress: Progre
             measurement = Measurement(*sample.value)
         else:
             fresh = sample.sequence != last_sample_seq
-            angle_hat, velocity_hat = loop.estimator.step(sample.value[0] if fresh else None, ts, last_command)
+            # the torque the actuator applies now, as the wheel reports it in each sample (WheelState)
+            angle_hat, velocity_hat = loop.estimator.step(sample.value[0] if fresh else None, ts, actuator.torque)
             measurement = Measurement(angle_hat, velocity_hat)
         if measurement is not None:
             last_sample_seq = sample.sequence

@@ -8,14 +8,28 @@ import sys
 import pytest
 
 from console.model import GAIN_SLIDERS, LAW_CHOICES, law_label
+from controller_node.estimator import DEFAULT_MODEL, MODELS
 from controller_node.registry import controller_names, make_params, resolve_gains
-from sbw.commands_nodes import CONTROLLERS
+from sbw.cli import build_parser
+from sbw.commands_nodes import CONTROLLERS, DEFAULT_ESTIMATOR, ESTIMATOR_MODELS
 
 REPO = __import__("pathlib").Path(__file__).resolve().parents[1]
 
 
 def test_the_cli_offers_exactly_the_registered_controllers() -> None:
     assert tuple(controller_names()) == CONTROLLERS
+
+
+def test_the_cli_offers_exactly_the_estimator_models() -> None:
+    assert (ESTIMATOR_MODELS, DEFAULT_ESTIMATOR) == (MODELS, DEFAULT_MODEL)
+    parser = build_parser()
+    assert parser.parse_args(["controller"]).estimator == DEFAULT_MODEL
+    assert parser.parse_args(["controller", "--estimator", "disturbance"]).estimator == "disturbance"
+    demo = parser.parse_args(["demo", "--estimator", "disturbance"])
+    from sbw.commands_demo import node_commands
+
+    command = node_commands(demo)["controller"]
+    assert command[command.index("--estimator") + 1] == "disturbance"
 
 
 @pytest.mark.parametrize("label", list(LAW_CHOICES))

@@ -6,6 +6,12 @@ variable dt and missing samples; predict-only steps against the model's exact
 motion (including the torque-input model's zero-order-hold response); the first
 sample initialising the angle. In the loop: with the encoder, the estimate's
 velocity error is well below the finite difference of the same samples.
+
+The disturbance model: its discretisation against matrix exponentials (F, B exact; Q within
+b dt), its prediction against the nominal plant's closed form, the whole filter against an
+independent numpy one, its disturbance state against the plant's true load, and the benchmark's
+claim on a short run: on the default loop's samples it is at least 2x below each simple filter
+at its best setting (``sim.estimator_comparison``), with no more lag.
 """
 
 from __future__ import annotations
@@ -19,8 +25,29 @@ from scipy.linalg import expm
 
 from controller_node.adaptive import AdaptiveController
 from controller_node.estimator import EstimatorParams, VelocityEstimator, finite_difference_velocity
+from controller_node.velocity_filters import (
+    AlphaBeta,
+    AlphaBetaParams,
+    CausalSavitzkyGolay,
+    LowPassDifference,
+    LowPassParams,
+    SavitzkyGolayParams,
+    savitzky_golay_slope_weights,
+)
 from handwheel_node.profiles import Sine
 from sim.closed_loop import ClosedLoop, SimConfig, simulate
+from sim.estimator_comparison import (
+    Samples,
+    alpha_beta_velocity,
+    best_alpha_beta,
+    best_low_pass,
+    best_savitzky_golay,
+    lag_s,
+    low_pass_velocity,
+    rms_error,
+    run_estimator,
+    savitzky_golay_velocity,
+)
 from wheel_node.plant import SbwPlant
 from wheel_node.sensor import Encoder, EncoderParams
 
@@ -192,6 +219,8 @@ def test_zero_dt_is_an_update_without_prediction():
     [
         {"model": "cj"},
         {"model": "ca", "torque_input": True},
+        {"model": "disturbance", "torque_input": True},
+        {"inertia_nominal_kgm2": 0.0},
         {"process_noise_psd": 0.0},
         {"measurement_std_rad": -1e-4},
         {"resolution_rad": 0.0},
@@ -231,8 +260,9 @@ def test_encoder_needs_an_estimator():
         EstimatorParams(model="cv"),
         EstimatorParams(model="ca", process_noise_psd=1e6),
         EstimatorParams(model="cv", torque_input=True),
+        EstimatorParams(model="disturbance"),
     ],
-    ids=["cv", "ca", "cv+torque_input"],
+    ids=["cv", "ca", "cv+torque_input", "disturbance"],
 )
 def test_every_model_closes_the_loop(params):
     res = simulate(encoder_loop(VelocityEstimator(params)), SimConfig(duration_s=2.0))
@@ -255,3 +285,180 @@ def test_in_loop_velocity_error_is_3x_below_finite_difference(seed):
     q = EncoderParams().resolution_rad
     counts = res.sensor_angle / q
     assert_allclose(counts, np.round(counts), atol=1e-9)  # the loop really saw encoder counts
+
+
+# --- the disturbance model ---------------------------------------------------------------------------------
+
+J_HAT, B_HAT = 0.14, 0.8
+
+
+def damped_model(q: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Continuous (A, B, G q G') of J th'' = tau - B th' - d, d' = w (PSD q), written from the docstring."""
+    a = np.array([[0.0, 1.0, 0.0], [0.0, -B_HAT / J_HAT, -1.0 / J_HAT], [0.0, 0.0, 0.0]])
+    b = np.array([[0.0], [1.0 / J_HAT], [0.0]])
+    gqg = np.zeros((3, 3))
+    gqg[2, 2] = q
+    return a, b, gqg
+
+
+def exact_discretisation(q: float, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(F, B, Q) by matrix exponentials: ZOH input block, Van Loan for Q."""
+    a, b, gqg = damped_model(q)
+    m = np.zeros((4, 4))
+    m[:3, :3], m[:3, 3:] = a, b
+    e = expm(m * dt)
+    v = np.zeros((6, 6))
+    v[:3, :3], v[:3, 3:], v[3:, 3:] = -a, gqg, a.T
+    c = expm(v * dt)
+    f = c[3:, 3:].T
+    return e[:3, :3], e[:3, 3:], f @ c[:3, 3:]
+
+
+@pytest.mark.parametrize("dt", [1e-3, 0.5e-3, 4e-3])
+def test_disturbance_model_discretisation(dt):
+    """F and B exact; Q the undamped chain's, within b dt of Van Loan's (the documented approximation)."""
+    est = VelocityEstimator(EstimatorParams(model="disturbance", process_noise_psd=2.0))
+    f, b, q = est._discretise(dt)
+    f_exact, b_exact, q_exact = exact_discretisation(2.0, dt)
+    assert_allclose(f, f_exact, rtol=1e-10, atol=1e-15)
+    assert_allclose(b, b_exact, rtol=1e-10, atol=1e-18)
+    assert_allclose(q, q_exact, rtol=2.0 * B_HAT / J_HAT * dt, atol=0.0)
+
+
+def test_disturbance_model_predicts_the_nominal_plant_against_the_load():
+    """Predict-only from a known state: J th'' = tau - B th' - d with d held, in closed form."""
+    est = VelocityEstimator(EstimatorParams(model="disturbance"), initial_angle=0.0)
+    est._kf.x[2, 0] = 0.5  # d = 0.5 Nm of load
+    u, dt, n = 2.0, 1e-3, 400
+    for _ in range(n):
+        est.step(None, dt, torque=u)
+    t, b = n * dt, B_HAT / J_HAT
+    v_inf = (u - 0.5) / B_HAT
+    assert est.velocity == pytest.approx(v_inf * (1.0 - math.exp(-b * t)), rel=1e-10)
+    assert est.angle == pytest.approx(v_inf * (t - (1.0 - math.exp(-b * t)) / b), rel=1e-10)
+    assert est.disturbance == 0.5
+
+
+class ReferenceDisturbanceKalman:
+    """The disturbance model as a plain numpy Kalman filter (Joseph update), with the exact (F, B) and Q."""
+
+    def __init__(self, params: EstimatorParams, dt: float) -> None:
+        self.f, self.b, self.q = exact_discretisation(params.q, dt)
+        self.r = params.measurement_variance
+        self.x: np.ndarray | None = None
+
+    def step(self, z: float, torque: float) -> tuple[float, float]:
+        if self.x is None:
+            self.x, self.p = np.array([z, 0.0, 0.0]), np.diag([self.r, 1.0, 100.0])
+            return z, 0.0
+        self.x = self.f @ self.x + self.b[:, 0] * torque
+        self.p = self.f @ self.p @ self.f.T + self.q
+        k = self.p[:, 0] / (self.p[0, 0] + self.r)
+        self.x = self.x + k * (z - self.x[0])
+        i_kh = np.eye(3) - np.outer(k, [1.0, 0.0, 0.0])
+        self.p = i_kh @ self.p @ i_kh.T + self.r * np.outer(k, k)
+        return float(self.x[0]), float(self.x[1])
+
+
+def test_disturbance_model_matches_an_independent_kalman_filter():
+    """Same encoder samples and torques: the estimates agree to the Q approximation (b dt = 0.6 %)."""
+    res = simulate(encoder_loop(VelocityEstimator()), SimConfig(duration_s=2.0))
+    held = np.concatenate(([0.0], res.torque_command[:-1]))
+    params = EstimatorParams(model="disturbance")
+    ours = VelocityEstimator(params)
+    ref = ReferenceDisturbanceKalman(params, 1e-3)
+    a = np.array([ours.step(float(z), 1e-3, float(u)) for z, u in zip(res.sensor_angle, held, strict=True)])
+    b = np.array([ref.step(float(z), float(u)) for z, u in zip(res.sensor_angle, held, strict=True)])
+    assert np.max(np.abs(a[:, 0] - b[:, 0])) < 1e-6  # rad, a hundredth of an encoder count
+    assert np.sqrt(np.mean((a[100:, 1] - b[100:, 1]) ** 2)) < 2e-4  # rad/s, against errors of ~0.01
+
+
+def test_the_disturbance_state_estimates_the_unknown_load():
+    """In the loop d_hat follows F(th') + i_rc F_rack + tau_a of the plant (which the filter does not know)."""
+    est = VelocityEstimator(EstimatorParams(model="disturbance"))
+    d_hat: list[float] = []
+
+    class Spy:
+        def reset(self) -> None:
+            est.reset()
+
+        def step(self, z, dt, torque=0.0):
+            out = est.step(z, dt, torque)
+            d_hat.append(est.disturbance)
+            return out
+
+    plant = SbwPlant()
+    res = simulate(
+        ClosedLoop(plant, AdaptiveController(), Sine(), sensor=Encoder(), estimator=Spy()), SimConfig(duration_s=10.0)
+    )
+    load = np.array([plant.friction(v) + plant.disturbance(t) for v, t in zip(res.velocity, res.time, strict=True)])
+    err = np.array(d_hat)[1000:] - load[1000:]
+    assert np.ptp(load[1000:]) > 2.0  # Nm: a load that does change
+    assert np.sqrt(np.mean(err**2)) < 0.3, np.sqrt(np.mean(err**2))
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_disturbance_model_beats_the_best_simple_filter_2x_on_the_loops_samples(seed):
+    """The benchmark's claim (A), on 5 s: the default loop's samples, each simple filter at its best on them."""
+    res = simulate(encoder_loop(VelocityEstimator(), seed), SimConfig(duration_s=5.0))
+    samples = Samples(res.sensor_angle, np.concatenate(([0.0], res.torque_command[:-1])), res.velocity, 1e-3)
+    skip = 500
+    ours = run_estimator(VelocityEstimator(EstimatorParams(model="disturbance")), samples)
+    ours_rms = rms_error(ours, samples.true_velocity, skip)
+    z = samples.measured_angle
+    simple = {
+        "low-pass": low_pass_velocity(z, 1e-3, best_low_pass(samples, skip)),
+        "alpha-beta": alpha_beta_velocity(z, 1e-3, best_alpha_beta(samples, skip)),
+        "Savitzky-Golay": savitzky_golay_velocity(z, best_savitzky_golay(samples, skip)),
+    }
+    for name, velocity in simple.items():
+        assert rms_error(velocity, samples.true_velocity, skip) >= 2.0 * ours_rms, name
+        assert lag_s(ours, samples.true_velocity, 1e-3, skip, 1.0) <= lag_s(
+            velocity, samples.true_velocity, 1e-3, skip, 1.0
+        ), name
+
+
+# --- the simple filters and the comparison's definitions -----------------------------------------------
+
+
+def test_simple_filters_on_a_ramp_and_a_missing_sample():
+    """Each filter's velocity converges to the slope of a ramp; a missing sample holds it and extrapolates."""
+    for est in (
+        LowPassDifference(LowPassParams(0.01)),
+        AlphaBeta(AlphaBetaParams(0.2, 0.2 * 0.2 / 1.8)),
+        CausalSavitzkyGolay(SavitzkyGolayParams(20, 2)),
+    ):
+        for k in range(500):
+            angle, velocity = est.step(0.1 + 0.3 * k * 1e-3, 1e-3)
+        assert velocity == pytest.approx(0.3, rel=1e-6), type(est).__name__
+        assert angle == pytest.approx(0.1 + 0.3 * 0.499, abs=1e-9)
+        assert est.step(None, 2e-3) == (pytest.approx(angle + velocity * 2e-3), velocity)
+        est.reset()
+        assert est.step(0.7, 1e-3) == (0.7, 0.0)
+
+
+def test_savitzky_golay_weights_give_the_exact_slope_of_a_polynomial_of_its_degree():
+    w = savitzky_golay_slope_weights(9, 2, 1e-3)
+    t = np.arange(-8, 1) * 1e-3
+    assert float(w @ (0.2 + 3.0 * t - 40.0 * t**2)) == pytest.approx(3.0, rel=1e-9)  # derivative at t = 0
+
+
+@pytest.mark.parametrize("kwargs", [{"alpha": 0.0}, {"alpha": 0.5, "beta": 3.5}])
+def test_alpha_beta_rejects_unstable_gains(kwargs):
+    with pytest.raises(ValueError, match="stable"):
+        AlphaBetaParams(**kwargs)
+
+
+@pytest.mark.parametrize("delay_s", [0.0, 0.0125, -0.003])
+def test_lag_is_the_delay_at_the_reference_frequency(delay_s):
+    t = np.arange(20_000) * 1e-3
+    truth = np.cos(t) + 0.05 * np.sin(37.0 * t)
+    estimate = np.cos(t - delay_s) + 0.01 * np.random.default_rng(0).standard_normal(t.size)
+    assert lag_s(estimate, truth, 1e-3, 500, 1.0) == pytest.approx(delay_s, abs=2e-4)
+
+
+def test_low_pass_lag_is_its_time_constant():
+    """A first-order low-pass delays a slow sinusoid by about T (plus half a sample for the difference)."""
+    t = np.arange(20_000) * 1e-3
+    velocity = low_pass_velocity(np.sin(t), 1e-3, LowPassParams(0.02))
+    assert lag_s(velocity, np.cos(t), 1e-3, 500, 1.0) == pytest.approx(0.0205, abs=3e-4)

@@ -25,6 +25,7 @@ import numpy as np
 import pytest
 
 from controller_node.base import ControlLaw
+from controller_node.estimator import EstimatorParams
 from controller_node.loop import ControllerCore
 from foundation.messages import HandwheelCommand, TorqueCommand, WheelState
 from handwheel_node.profiles import Chirp, Hold, Prefiltered, Sine
@@ -403,6 +404,19 @@ def test_stale_reference_is_held_with_zero_derivatives():
     again = core.on_state(wheel_state(3, T0 + 301 * MS, 0.3), T0 + 301 * MS)
     assert (again.reference_angle_rad, again.reference_velocity_rad_s) == (0.4, 0.5)
     assert core.counters.stale_reference == 1
+
+
+def test_estimator_gets_the_torque_the_wheel_reports_applying():
+    """The Kalman prediction uses the wheel's applied torque (after limits, or the safe state), not the command."""
+    core = ControllerCore(estimator=EstimatorParams(model="disturbance"))
+    seen: list[float] = []
+    step = core.estimator.step
+    core.estimator.step = lambda z, dt, torque=0.0: (seen.append(torque), step(z, dt, torque))[1]  # type: ignore[method-assign]
+    core.on_reference(handwheel(0.0), T0)
+    for k, applied in enumerate((0.0, 3.5, -40.0), start=1):
+        state = WheelState(seq=k, stamp_ns=T0 + k * MS, measured_angle_rad=0.0, applied_torque_nm=applied)
+        core.on_state(state, T0 + k * MS)
+    assert seen == [0.0, 3.5, -40.0]
 
 
 def test_duplicate_and_reordered_samples_are_ignored():
