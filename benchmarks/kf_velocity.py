@@ -36,6 +36,7 @@ Run: ``.venv/bin/python benchmarks/kf_velocity.py [--duration 20] [--json]``
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from collections.abc import Callable
 from dataclasses import asdict, replace
@@ -43,6 +44,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy.signal import butter, sosfiltfilt
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -83,7 +85,8 @@ LAWS = (("adaptive", ""), ("pid", ""), ("artdc", "tuned"), ("arolc", "tuned"), (
 TUNE_LAWS = LAWS[:3]
 LIVE_LIKE_DELAY_S = 6e-4
 OURS = EstimatorParams(model="disturbance")
-OURS_NAME, DEFAULT_NAME = "Kalman disturbance (ours)", "Kalman default"
+OURS_NAME, DEFAULT_NAME, EXACT_NAME = "Kalman disturbance (ours)", "Kalman default", "exact state (thesis)"
+SLOW_RAD_S = 30.0  # about the loops' bandwidth: velocity errors below it move the wheel
 # in-loop grids of the simple filters (settings that can close a lambda = 100 loop at all)
 LOOP_GRIDS: dict[str, tuple[tuple[str, Callable[[], AngleVelocityEstimator]], ...]] = {
     "low-pass of backward diff.": tuple(
@@ -111,14 +114,16 @@ def record(
     seed: int,
     estimator: AngleVelocityEstimator | None = None,
     delay: DelayModel | None = None,
+    exact: bool = False,
 ) -> SimResult:
+    """One loop run with the encoder and ``estimator`` (default: the nodes'), or with exact state."""
     name, preset = law
     loop = ClosedLoop(
         SbwPlant(),
         make_controller(name, resolve_gains(name, preset)),
         Sine(1.0, OMEGA_RAD_S),
-        sensor=Encoder(EncoderParams(seed=seed)),
-        estimator=estimator or VelocityEstimator(),
+        sensor=None if exact else Encoder(EncoderParams(seed=seed)),
+        estimator=None if exact else estimator or VelocityEstimator(),
         command_delay=delay or NoDelay(),
     )
     return simulate(loop, SimConfig(duration_s, PERIOD_S))
@@ -176,27 +181,43 @@ def compare(result: SimResult, skip: int, in_loop: str) -> dict[str, Any]:
     }
 
 
+def finite_or_none(value: float) -> float | None:
+    return value if np.isfinite(value) else None
+
+
 def loop_row(law: tuple[str, str], delay_label: str, name: str, setting: str, r: SimResult, skip: int) -> dict:
+    """One in-loop run; a lost loop (diverged) has no errors (None). Diagnostics: the law's gains at the
+    end, the fraction of samples with s s' > 0 (ARTDC's adaptation switch), the slow velocity error."""
     m = r.metrics()
+    lost = r.diverged_at_s is not None
+    error_deg = np.degrees(r.angle - r.reference_angle)[round(2.0 / PERIOD_S) :]
+    velocity_error = (r.measured_velocity - r.velocity)[skip:]
+    slow = sosfiltfilt(butter(2, SLOW_RAD_S * PERIOD_S / np.pi, output="sos"), velocity_error) if not lost else None
     return {
         "law": law_label(law),
         "delay": delay_label,
         "estimator": name,
         "setting": setting,
         "diverged_at_s": r.diverged_at_s,
-        "rms_error_deg": m.rms_error_deg if r.diverged_at_s is None else float("inf"),
-        "rms_error_after_2s_deg": float(
-            np.sqrt(np.mean(np.degrees(r.angle - r.reference_angle)[round(2.0 / PERIOD_S) :] ** 2))
-        ),
-        "rms_torque_nm": m.rms_torque_nm,
-        "velocity_rms_rad_s": rms_error(r.measured_velocity, r.velocity, skip),
+        "rms_error_deg": None if lost else m.rms_error_deg,
+        "rms_error_after_2s_deg": None if lost else float(np.sqrt(np.mean(error_deg**2))),
+        "rms_torque_nm": finite_or_none(m.rms_torque_nm),
+        "velocity_rms_rad_s": finite_or_none(rms_error(r.measured_velocity, r.velocity, skip)),
+        "slow_velocity_rms_rad_s": None if slow is None else float(np.sqrt(np.mean(slow**2))),
+        "gains_at_end": {g: finite_or_none(float(v[-1])) for g, v in r.gains.items()},
+        "surface_growing_fraction": float(np.mean(r.surface[1:] * np.diff(r.surface) > 0.0)),
     }
+
+
+def error_or_inf(row: dict[str, Any]) -> float:
+    return math.inf if row["rms_error_deg"] is None else row["rms_error_deg"]
 
 
 def in_loop(duration_s: float, seed: int, skip: int) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
     """(grid rows of the simple filters on the adaptive law, the rows of every candidate on every case)."""
     grid_rows = []
-    candidates: list[tuple[str, str, Callable[[], AngleVelocityEstimator]]] = [
+    candidates: list[tuple[str, str, Callable[[], AngleVelocityEstimator] | None]] = [
+        (EXACT_NAME, "no encoder", None),
         (DEFAULT_NAME, f"{EstimatorParams().model}, q={EstimatorParams().q:g}", VelocityEstimator),
         (OURS_NAME, f"q={OURS.q:g}", lambda: VelocityEstimator(OURS)),
     ]
@@ -208,7 +229,7 @@ def in_loop(duration_s: float, seed: int, skip: int) -> tuple[list[dict[str, Any
                 (loop_row(LAWS[0], "none", name, setting, record(LAWS[0], duration_s, seed, factory()), skip), factory)
             )
         grid_rows += [row for row, _ in tried]
-        best_row, best_factory = min(tried, key=lambda t: t[0]["rms_error_deg"])
+        best_row, best_factory = min(tried, key=lambda t: error_or_inf(t[0]))
         candidates.append((name, best_row["setting"], best_factory))
     cases = [(law, NoDelay(), "none") for law in LAWS]
     cases.append((LAWS[0], ConstantDelay(LIVE_LIKE_DELAY_S), f"const {1e3 * LIVE_LIKE_DELAY_S:g} ms"))
@@ -224,7 +245,7 @@ def in_loop(duration_s: float, seed: int, skip: int) -> tuple[list[dict[str, Any
 
 def tracks_no_worse(rows: list[dict[str, Any]], name: str, than: str) -> dict[str, bool]:
     """Per case: does ``name`` track at least as well as ``than`` in the loop?"""
-    by = {(r["law"], r["delay"], r["estimator"]): r["rms_error_deg"] for r in rows}
+    by = {(r["law"], r["delay"], r["estimator"]): error_or_inf(r) for r in rows}
     cases = sorted({(r["law"], r["delay"]) for r in rows})
     return {f"{law}, delay {delay}": by[law, delay, name] <= by[law, delay, than] for law, delay in cases}
 
@@ -295,6 +316,10 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
     }
 
 
+def fmt(value: float | None, digits: int = 4) -> str:
+    return "-" if value is None else f"{value:.{digits}f}"
+
+
 def comparison_text(title: str, c: dict[str, Any]) -> list[str]:
     lines = [title, f"{'estimator':<30}{'setting':<30}{'RMS rad/s':>10}{'lag ms':>9}"]
     lines += [f"{x['estimator']:<30}{x['setting']:<30}{x['rms_rad_s']:>10.4f}{x['lag_ms']:>9.2f}" for x in c["rows"]]
@@ -313,15 +338,18 @@ def text(r: dict[str, Any]) -> str:
     lines += comparison_text("(A') same samples, ours in the loop", r["own_loop_samples"])
     lines += [
         "(B) each estimator in the loop (its velocity drives the law); simple filters at their in-loop best:",
-        "    " + "; ".join(f"{x['estimator']} {x['setting']}: {x['rms_error_deg']:.4f} deg" for x in r["in_loop_grid"]),
+        "    "
+        + "; ".join(f"{x['estimator']} {x['setting']}: {fmt(x['rms_error_deg'])} deg" for x in r["in_loop_grid"]),
         f"{'law':<14}{'delay':<14}{'estimator':<30}{'setting':<22}{'RMS err deg':>12}{'after 2 s':>10}"
-        f"{'RMS tau Nm':>11}{'vel rad/s':>10}",
+        f"{'RMS tau Nm':>11}{'vel rad/s':>10}{'<30 rad/s':>10}{'s grows':>8}  gains at the end",
     ]
     for x in r["in_loop"]:
-        err = f"{x['rms_error_deg']:.4f}" if x["diverged_at_s"] is None else f"LOST {x['diverged_at_s']:.2f}s"
+        err = fmt(x["rms_error_deg"]) if x["diverged_at_s"] is None else f"LOST {x['diverged_at_s']:.2f}s"
         lines.append(
             f"{x['law']:<14}{x['delay']:<14}{x['estimator']:<30}{x['setting']:<22}{err:>12}"
-            f"{x['rms_error_after_2s_deg']:>10.4f}{x['rms_torque_nm']:>11.3f}{x['velocity_rms_rad_s']:>10.4f}"
+            f"{fmt(x['rms_error_after_2s_deg']):>10}{fmt(x['rms_torque_nm'], 3):>11}{fmt(x['velocity_rms_rad_s']):>10}"
+            f"{fmt(x['slow_velocity_rms_rad_s']):>10}{x['surface_growing_fraction']:>8.2f}  "
+            + " ".join(f"{g}={fmt(v, 3)}" for g, v in x["gains_at_end"].items())
         )
     worse = [case for case, ok in r["ours_tracks_no_worse_than_default"].items() if not ok]
     lines += [
