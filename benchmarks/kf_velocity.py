@@ -237,9 +237,8 @@ def in_loop(duration_s: float, seed: int, skip: int) -> tuple[list[dict[str, Any
     for law, delay, delay_label in cases:
         for name, setting, factory in candidates:
             log(f"(B) in the loop: {law_label(law)}, delay {delay_label}, {name}")
-            rows.append(
-                loop_row(law, delay_label, name, setting, record(law, duration_s, seed, factory(), delay), skip)
-            )
+            r = record(law, duration_s, seed, factory() if factory else None, delay, exact=factory is None)
+            rows.append(loop_row(law, delay_label, name, setting, r, skip))
     return grid_rows, rows
 
 
