@@ -207,7 +207,12 @@ class RateKeeper:
             self.misses += 1
 
     @property
-    def miss_ratio(self) -> float:
-        """Missed deadlines over released ticks (skipped releases count as both)."""
+    def miss_ratio(self) -> float | None:
+        """Missed deadlines over released ticks (skipped releases count as both); None before the first tick."""
         released = self.ticks + self.skipped
-        return self.misses / released if released else 0.0
+        return self.misses / released if released else None
+
+    def miss_metric(self) -> dict[str, float]:
+        """``{"deadline_miss_ratio": ...}`` for a status message, empty before the first tick (no made-up 0 %)."""
+        ratio = self.miss_ratio
+        return {} if ratio is None else {"deadline_miss_ratio": ratio}

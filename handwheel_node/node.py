@@ -62,7 +62,7 @@ def run(args: argparse.Namespace, stop: threading.Event) -> int:
             if status.due():
                 io.publish_status(
                     core.spec,
-                    {"angle_rad": ref.angle, "deadline_miss_ratio": rate.miss_ratio},
+                    {"angle_rad": ref.angle, **rate.miss_metric()},
                     {"published": seq, "ticks": rate.ticks, "deadline_misses": rate.misses},
                     detail=setting_error,
                 )

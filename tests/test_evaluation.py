@@ -13,6 +13,7 @@ import pytest
 
 from console.model import status_markdown
 from foundation.messages import NodeStatus, TorqueCommand, WheelState
+from foundation.runtime import RateKeeper
 from sbw.evaluation import deadline_miss_ratio, e2e_deadline_miss_ratio, wheel_window
 from wheel_node.wheel import WheelCore
 
@@ -82,3 +83,12 @@ def test_console_status_panel_shows_both_ratios_and_no_made_up_zero():
     )
     assert "misses 0.44 % wheel, 1.23 % end-to-end" in status_markdown({"wheel"}, {"wheel": both}, None, 179.1)
     assert "misses - wheel, - end-to-end" in status_markdown(set(), {}, None, 179.1)
+
+
+def test_rate_keeper_has_no_ratio_before_its_first_tick():
+    rate = RateKeeper(1e-3)
+    assert rate.miss_ratio is None and rate.miss_metric() == {}
+    rate.wait()
+    rate.done()
+    assert rate.miss_metric() == {"deadline_miss_ratio": rate.miss_ratio}
+    assert rate.miss_ratio in (0.0, 1.0)  # one tick: in time or late

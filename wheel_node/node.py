@@ -86,7 +86,7 @@ def run(args: argparse.Namespace, stop: threading.Event) -> int:
                         "lateness_p50_us": p50 / 1e3,
                         "lateness_p99_us": p99 / 1e3,
                         "lateness_max_us": late_max / 1e3,
-                        "deadline_miss_ratio": rate.miss_ratio,
+                        **rate.miss_metric(),
                         "loop_delay_p50_ms": d50 * 1e3,
                         "loop_delay_p99_ms": d99 * 1e3,
                         "loop_delay_max_ms": d_max * 1e3,
