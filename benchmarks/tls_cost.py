@@ -63,6 +63,7 @@ def demo_run(setup: str, duration_s: float) -> dict[str, object]:
         "loop_delay_p50_ms": r["loop_delay_ms"]["p50"],
         "loop_delay_p99_ms": r["loop_delay_ms"]["p99"],
         "deadline_miss_ratio": r["deadline_miss_ratio"],
+        "e2e_deadline_miss_ratio": r["e2e_deadline_miss_ratio"],  # reported beside the target's wheel-local one
         "rms_error_deg": r["rms_error_deg"],
         "samples": r["samples"],
         "secure": r["secure"],
@@ -110,7 +111,13 @@ def main() -> int:
     summary = {
         setup: {
             name: median(setup, name)
-            for name in ("loop_delay_p50_ms", "loop_delay_p99_ms", "deadline_miss_ratio", "rms_error_deg")
+            for name in (
+                "loop_delay_p50_ms",
+                "loop_delay_p99_ms",
+                "deadline_miss_ratio",
+                "e2e_deadline_miss_ratio",
+                "rms_error_deg",
+            )
         }
         for setup in runs
     }
@@ -131,7 +138,8 @@ def main() -> int:
             s = summary[setup]
             print(
                 f"{label:<26} loop delay p50 {s['loop_delay_p50_ms']:.3f} ms, p99 {s['loop_delay_p99_ms']:.3f} ms; "
-                f"deadline misses {100 * pooled_misses[setup]:.3f} % (all rounds); "
+                f"deadline misses {100 * pooled_misses[setup]:.3f} % (all rounds), "
+                f"end-to-end {100 * s['e2e_deadline_miss_ratio']:.3f} % (median); "
                 f"RMS error {s['rms_error_deg']:.3f} deg"
             )
         print(
