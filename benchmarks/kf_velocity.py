@@ -24,6 +24,7 @@ each estimator does to the closed loop when it drives the law.
 The first ``--skip`` s (default 0.5) are left out of every velocity RMS and lag (filter start-up).
 Targets (issue 13), exit status 1 on a miss:
   - (A) ours >= 2x lower velocity RMS error than the best simple filter, and no more lag than it;
+  - (A') the same on the samples of the loop that ours drives (the closed loop as it would run with ours);
   - (B) the nodes' default follows the measurement: ours is the default only if it tracks no worse
     than the current default for every law and case, and no simple filter tracks better than the
     default for every law and case;
@@ -291,6 +292,9 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
             same["ratio"] >= MIN_RATIO
         ),
         "(A) ours no more lag than that filter": same["lag_no_more"],
+        f"(A') on the samples of the loop ours drives, ours >= {MIN_RATIO:g}x lower velocity error than the best "
+        f"simple filter ({own['best_simple']})": own["ratio"] >= MIN_RATIO,
+        "(A') ours no more lag than that filter": own["lag_no_more"],
         "(B) the default follows the measurement (ours default iff it tracks no worse everywhere)": (
             (EstimatorParams().model == OURS.model) == ours_should_be_default
         ),

@@ -15,7 +15,13 @@ the wheel's own loop delay (sample -> actuation, its clock):
   < 0.1, p10/p50/p90 within 1 ms + baseline; the raw profile (uniform per
   packet) is far off, which shows the statistic can tell them apart.
 
-The law is PID pole-placed at 5 rad/s (``controller_node.pid.pole_placement_gains``),
+- parity that sees the delay: the live loop behind 20 ms on the command path and its offline replay fed
+  the loop delays the wheel measured agree (within ``PARITY_TOLERANCE``); the same replay without the
+  injected 20 ms (the negative control) does not. The law (PID pole-placed at 15 rad/s) and the reference
+  (0.05 rad at 30 rad/s, near the crossover) are chosen so that 20 ms changes the error by ~1.6-1.8x;
+  on sin(t) every law here is either unmoved by 20 ms or past its stability edge (docs/thesis-notes.md).
+
+The law of the other tests is PID pole-placed at 5 rad/s (``controller_node.pid.pole_placement_gains``),
 which holds 100 ms of command delay offline; each window's RMS error shows it
 held the wheel. Traffic provably goes through the relays: the delay shows up,
 and their byte counters grow at the loop's rate. A malformed setting and a bad
@@ -25,6 +31,7 @@ profile are rejected, counted and change nothing.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import os
 import signal
@@ -83,7 +90,9 @@ class Window:
 class LiveDemo:
     """``sbw demo`` (no --duration) with relays, an observer on its mesh, and a publisher of settings."""
 
-    def __init__(self, topology: str, ports, tmp_path, extra: list[str]) -> None:
+    def __init__(
+        self, topology: str, ports, tmp_path, extra: list[str], law: list[str] = LAW, with_commands: bool = False
+    ) -> None:
         from foundation.keys import Keys
         from sbw.launcher import observer_settings
         from sbw.relays import NetDelay, plan_relays, through_relays
@@ -93,7 +102,8 @@ class LiveDemo:
         self.vehicle = unique_vehicle()
         self.keys = Keys(self.vehicle)
         args = ["--topology", topology, "--port-base", str(ports.base), "--router-port", str(ports.router)]
-        args += ["--relay-port-base", str(self.relay_base), "--vehicle", self.vehicle, "--no-console", *LAW, *extra]
+        args += ["--relay-port-base", str(self.relay_base), "--vehicle", self.vehicle, "--no-console", *law, *extra]
+        self.with_commands = with_commands  # the observer keeps every torque command (a replay needs them)
         self.session = self.observer = None
         self.publishers: dict[str, object] = {}
         self._seq = 0
@@ -123,7 +133,7 @@ class LiveDemo:
         if self._router_port is not None and not wait_for_port(self._router_port, 30.0):  # a client gives up at once
             pytest.fail(f"the demo's router did not listen:\n{self.log}")
         self.session = open_session(self._observer_settings, "test")
-        self.observer = Observer(self.session, self.keys)
+        self.observer = Observer(self.session, self.keys, with_commands=self.with_commands)
         for plan in self._relays:
             self.publishers[plan.name] = control_publisher(self.session, self.keys.netdelay_set(plan.name))
 
@@ -191,12 +201,15 @@ class LiveDemo:
         return Window(spec, run.loop_delay_s[answered] * 1e3, rms)
 
     def close(self) -> int | None:
+        """Stop everything (again: a no-op) and return the demo's exit status."""
         for pub in self.publishers.values():
             pub.undeclare()  # type: ignore[attr-defined]
+        self.publishers = {}
         if self.observer is not None:
             self.observer.close()
         if self.session is not None:
             self.session.close()
+        self.observer = self.session = None
         if self.process.poll() is None:
             self.process.send_signal(signal.SIGINT)
             with contextlib.suppress(subprocess.TimeoutExpired):
@@ -212,8 +225,8 @@ class LiveDemo:
 def live_demo(ports, tmp_path):
     demos: list[LiveDemo] = []
 
-    def start(topology: str, extra: list[str]) -> LiveDemo:
-        demos.append(LiveDemo(topology, ports, tmp_path, extra))
+    def start(topology: str, extra: list[str], **options) -> LiveDemo:
+        demos.append(LiveDemo(topology, ports, tmp_path, extra, **options))
         demos[-1].connect()  # after the append: a failure here still stops the demo
         return demos[-1]
 
@@ -367,3 +380,68 @@ def test_demo_json_states_the_injected_profiles_and_the_wheel_limits(ports, demo
     assert result["loop_delay_ms"]["p50"] >= 300.0  # 300 ms and beyond work: the wheel accepts these commands
     assert result["node_status"]["netdelay-wheel"]["metrics"]["up.delay_ms"] == pytest.approx(300.0)
     assert result["node_status"]["wheel"]["counters"]["rejected_too_old"] == 0
+
+
+# --- parity that sees the delay ----------------------------------------------------------------------------
+
+PARITY_BANDWIDTH_RAD_S = 15.0  # PID pole-placed here holds 20 ms, and its crossover is where 20 ms costs phase
+PARITY_GAINS = dict(zip(("kp", "ki", "kd"), pole_placement_gains(0.14, 0.8, PARITY_BANDWIDTH_RAD_S), strict=True))
+PARITY_LAW = [
+    "--controller",
+    "pid",
+    *(x for name, value in PARITY_GAINS.items() for x in ("--gain", f"{name}={value}")),
+]
+PARITY_PROFILE = "sine:0.05:30"  # 0.05 rad at 30 rad/s: near the crossover, where the delay shows in the error
+PARITY_INJECTED_S = 0.02  # on the command path, through the relay
+PARITY_RECORD_S = 6.0
+PARITY_SKIP_S = 0.5  # the replay's law starts fresh (its integrator at 0): compare after its transient
+# |live - replay| / replay: 2x the largest live/replay deviation measured (12.5 %; 8 runs at load 16-28 gave
+# live/replay 0.968-1.125 while the live error itself ranged 2.47-2.85 deg); the replay without the 20 ms was
+# 55-80 % off the live run, more than twice this tolerance
+PARITY_TOLERANCE = 0.25
+
+
+def rms_after_deg(time_s: np.ndarray, error_rad: np.ndarray, start_s: float) -> float:
+    kept = time_s >= start_s
+    return float(np.degrees(np.sqrt(np.mean(error_rad[kept] ** 2))))
+
+
+@pytest.mark.zenoh
+@pytest.mark.slow
+def test_replay_reproduces_an_injected_20_ms_and_the_replay_without_it_does_not(live_demo):
+    """Sim-to-network parity that sees the delay: the live loop behind 20 ms on the command path (PID at
+    15 rad/s, a 30 rad/s reference) against its offline replay fed the loop delays the wheel measured (within
+    the tolerance) and against the same replay without the injected 20 ms (outside it, the negative control)."""
+    from sbw.evaluation import engaged, live_run, replay_inputs
+    from sim.replay import ReplaySetup, replay
+
+    extra = ["--net-delay", f"const:{PARITY_INJECTED_S}", "--profile", PARITY_PROFILE]
+    demo = live_demo("p2p", extra, law=PARITY_LAW, with_commands=True)
+    demo.wait_engaged()
+    demo.observer.clear()
+    time.sleep(PARITY_RECORD_S)
+    snap = demo.observer.snapshot()
+    assert demo.close() == 0, demo.log  # stop the nodes before the offline replays, which need the CPU
+
+    states = engaged(snap.states)
+    run = live_run(states)
+    assert run.samples > 0.5 * PARITY_RECORD_S * 1e3, f"{run.samples} applied commands\n{demo.log}"
+    delay_ms = np.percentile(run.loop_delay_s * 1e3, [50, 99])
+    assert delay_ms[0] >= 1e3 * PARITY_INJECTED_S, delay_ms  # the relay did delay the commands
+    start_s = run.sample_time_s[0] + PARITY_SKIP_S
+    live = rms_after_deg(run.sample_time_s, run.tracking_error_rad, start_s)
+    inputs = replay_inputs(states, snap.commands)
+    setup = ReplaySetup(controller="pid", gains=PARITY_GAINS)
+    replays = {}
+    for name, delays in (("with", inputs.delay_s), ("without", np.maximum(inputs.delay_s - PARITY_INJECTED_S, 0.0))):
+        result = replay(dataclasses.replace(inputs, delay_s=delays), setup)
+        replays[name] = rms_after_deg(result.time, result.angle - result.reference_angle, start_s)
+    report = (
+        f"live RMS error {live:.4f} deg ({run.samples} samples, loop delay p50 {delay_ms[0]:.2f} p99 "
+        f"{delay_ms[1]:.2f} ms); replay with the measured delay {replays['with']:.4f} deg (live/replay "
+        f"{live / replays['with']:.3f}), without the injected {1e3 * PARITY_INJECTED_S:.0f} ms "
+        f"{replays['without']:.4f} deg (live/replay {live / replays['without']:.3f}); tolerance {PARITY_TOLERANCE:.0%}"
+    )
+    print(f"\nparity under delay: {report}")
+    assert abs(live - replays["with"]) <= PARITY_TOLERANCE * replays["with"], report
+    assert abs(live - replays["without"]) > PARITY_TOLERANCE * replays["without"], report
