@@ -32,13 +32,14 @@ from typing import Any
 
 from foundation.delay_grammar import DELAY_HELP
 from sbw.cli_common import UsageError, emit
-from sbw.commands_nodes import CONTROLLERS, PROFILE_HELP, add_gain_arg, add_rt_priority_arg
+from sbw.commands_nodes import CONTROLLERS, PROFILE_HELP, add_estimator_arg, add_gain_arg, add_rt_priority_arg
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("demo", help="run the three nodes over Zenoh on this machine (the main job)")
     p.add_argument("--controller", choices=CONTROLLERS, default="adaptive", help="control law (default adaptive)")
     add_gain_arg(p)
+    add_estimator_arg(p)
     p.add_argument("--profile", default="sine", help=PROFILE_HELP)
     p.add_argument("--topology", choices=("p2p", "routed"), default=None, help="p2p mesh (default) or via a router")
     p.add_argument("--secure", action="store_true", help="routed, mutual TLS, passwords, access control (test CA)")
@@ -130,7 +131,7 @@ def _supervise(args: argparse.Namespace, demo: Any, stop: threading.Event) -> di
 
 
 def _measure(args: argparse.Namespace, observer: Any, stop: threading.Event) -> dict[str, Any]:
-    from sbw.evaluation import deadline_miss_ratio, engaged, live_run
+    from sbw.evaluation import deadline_miss_ratio, e2e_deadline_miss_ratio, engaged, live_run
 
     before = observer.status("wheel")
     observer.clear()
@@ -139,7 +140,10 @@ def _measure(args: argparse.Namespace, observer: Any, stop: threading.Event) -> 
     snap = observer.snapshot()
     controller = snap.status["controller"].state if "controller" in snap.status else args.controller
     result: dict[str, Any] = live_run(engaged(snap.states)).summary(controller)
-    result["deadline_miss_ratio"] = None if after is None else deadline_miss_ratio(before, after)
+    if after is None:
+        raise UsageError(f"no wheel status in {args.duration:g} s of measurement: no deadline ratios")
+    result["deadline_miss_ratio"] = deadline_miss_ratio(before, after)  # wheel-local: its tick late
+    result["e2e_deadline_miss_ratio"] = e2e_deadline_miss_ratio(before, after)  # command not applied by the next
     result["topology"] = args.topology
     result["secure"] = args.secure
     result["duration_s"] = args.duration
@@ -174,7 +178,7 @@ def _live(observer: Any, group: Any, stop: threading.Event) -> None:
             f"t={wheel.metrics.get('plant_time_s', 0.0) if wheel else 0.0:7.1f}s  "
             f"{s['controller']:<8} RMS err {s['rms_error_deg']:6.3f} deg  max {s['max_error_deg']:6.3f}  "
             f"tau {s['rms_torque_nm']:6.2f} Nm  delay p50 {delay['p50'] or 0:5.2f} ms  "
-            f"misses {100 * (wheel.metrics.get('deadline_miss_ratio', 0.0) if wheel else 0.0):5.2f}%  "
+            f"misses {_percent(wheel, 'deadline_miss_ratio')} (e2e {_percent(wheel, 'e2e_deadline_miss_ratio')})  "
             f"wheel {wheel.state if wheel else '?'}  alive {','.join(sorted(snap.alive))}",
             flush=True,
         )
@@ -189,7 +193,8 @@ def _text(r: dict[str, Any]) -> str:
         f"RMS error {r['rms_error_deg']:.3f} deg (max {r['max_error_deg']:.3f}), "
         f"RMS torque {r['rms_torque_nm']:.3f} Nm\n"
         f"loop delay p50 {d['p50']:.3f} ms, p99 {d['p99']:.3f} ms, max {d['max']:.3f} ms; "
-        f"deadline misses {100 * (r['deadline_miss_ratio'] or 0):.3f} %"
+        f"deadline misses: wheel-local {100 * r['deadline_miss_ratio']:.3f} %, "
+        f"end-to-end {100 * r['e2e_deadline_miss_ratio']:.3f} %"
         + ("\ninjected: " + ", ".join(f"{k} {v}" for k, v in injected.items()) if injected else "")
     )
 
@@ -201,3 +206,9 @@ def demo_args(argv: list[str]) -> argparse.Namespace:
     parser = OneLineParser(prog="sbw")
     register(parser.add_subparsers(dest="command", parser_class=OneLineParser))
     return parser.parse_args(["demo", *argv])
+
+
+def _percent(status: Any, metric: str) -> str:
+    """A ratio from a node's status as a percentage, '-' when the status or the metric is missing."""
+    value = status.metrics.get(metric) if status else None
+    return "-" if value is None else f"{100 * value:.2f}%"

@@ -107,7 +107,7 @@ def node_commands(
     wheel = ["wheel", "--rate", str(args.rate), "--initial-angle", str(args.initial_angle), *limits, *actuator]
     commands = {
         "wheel": [*wheel, *rt, *common],
-        "controller": ["controller", *law, *gains, *rt, *common],
+        "controller": ["controller", *law, *gains, "--estimator", args.estimator, *rt, *common],
         "handwheel": ["handwheel", "--profile", args.profile, "--rate", str(args.rate), *rt, *common],
     }
     if not args.no_console:
