@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from controller_node.delay_bound import DelayBoundParams, delay_bounds
+from foundation.e2e import E2E_CLASSES
 from foundation.messages import NodeStatus, WheelState
 
 
@@ -121,6 +122,18 @@ def status_markdown(
         f" · **ARTDC bound** (Lemma 3.3) {bound_ms:.3g} ms"
         + (" · exceeded" if m.get("loop_delay_p99_ms", 0.0) > bound_ms else " · within"),
     ]
+    if wheel and wheel.detail:
+        lines.append(f"**Wheel** {wheel.detail}")
     if controller and controller.detail:
-        lines.append(f"**Rejected selection** {controller.detail}")
+        lines.append(f"**Controller** {controller.detail}")
+    refused = {
+        stream: sum(node.counters.get(f"e2e.{stream}.{kind}", 0.0) for kind in REFUSED)
+        for stream, node in (("torque", wheel), ("state", controller), ("handwheel", controller))
+        if node is not None
+    }
+    if any(refused.values()):
+        lines.append("**E2E refused** " + " · ".join(f"{k} {v:.0f}" for k, v in refused.items()))
     return "  \n".join(lines)
+
+
+REFUSED = frozenset(E2E_CLASSES) - {"ok"}

@@ -64,8 +64,10 @@ from console.model import (
     status_markdown,
 )
 from controller_node.registry import default_params, make_params, resolve_gains
+from foundation.e2e import data_id, unprotect
 from foundation.keys import Keys
 from foundation.messages import (
+    ArmCommand,
     ConsoleView,
     ControllerSelection,
     HandwheelCommand,
@@ -93,6 +95,12 @@ class Requests:
     gains: dict[str, float] = field(default_factory=dict)
     speed_kmh: float = 30.0
     delays: set[str] = field(default_factory=set)  # paths whose delay control moved
+    arm: bool = False  # the operator pressed "Re-arm"
+
+    def take_arm(self) -> bool:
+        with self.lock:
+            arm, self.arm = self.arm, False
+        return arm
 
     def take(self) -> tuple[float | None, str | None, str | None, dict[str, float], set[str]]:
         with self.lock:
@@ -268,6 +276,7 @@ class Console:
             relay: session.declare_publisher(keys.netdelay_set(relay), encoding=zenoh.Encoding.APPLICATION_JSON)
             for relay in sorted({p.relay for p in delay_paths})
         }
+        self._arm_pub = session.declare_publisher(keys.arm, encoding=zenoh.Encoding.APPLICATION_JSON)
         self._seq = 0
         self._state: WheelState | None = None
         self._command_rad = 0.0
@@ -309,6 +318,8 @@ class Console:
         self._build_delay_gui()
         with gui.add_folder("Status"):
             self.status = gui.add_markdown("waiting for the nodes")
+            self.arm_button = gui.add_button("Re-arm", hint="clear a latched safety trip (wheel and controller)")
+        self.arm_button.on_click(lambda _: self._request(arm=True))
         with gui.add_folder("Plots"):
             x = np.linspace(-self.plots_data.window_s, 0.0, 2)
             zero = np.zeros_like(x)
@@ -371,10 +382,12 @@ class Console:
         gain: tuple[str, float] | None = None,
         speed_kmh: float | None = None,
         delay: tuple[str, str] | None = None,
+        arm: bool = False,
     ) -> None:
         if self._syncing:
             return
         with self.requests.lock:
+            self.requests.arm = self.requests.arm or arm
             if target_deg is not None:
                 self.requests.target_deg = target_deg
             if profile is not None:
@@ -458,12 +471,15 @@ class Console:
                 self.scene.add_path_point()
 
     def _read_inputs(self) -> None:
-        for ring, kind in ((self._state_in, WheelState), (self._command_in, HandwheelCommand)):
+        for ring, kind, key in (
+            (self._state_in, WheelState, self.keys.wheel_state),
+            (self._command_in, HandwheelCommand, self.keys.handwheel_command),
+        ):
             sample = ring.try_recv()
             if sample is None:
                 continue
             try:
-                message = kind.decode(sample.payload.to_bytes())
+                message = unprotect(kind, sample.payload.to_bytes(), data_id(key))
             except MessageError:
                 continue
             if isinstance(message, WheelState):
@@ -472,6 +488,9 @@ class Console:
                 self._command_rad = message.angle_rad
 
     def _apply_requests(self) -> None:
+        if self.requests.take_arm():
+            seq, stamp = self._stamp()
+            self._arm_pub.put(ArmCommand(seq=seq, stamp_ns=stamp, operator="console").encode())
         target, profile, law, gains, delays = self.requests.take()
         for path in sorted(delays):
             control = self.delay_controls[path]
@@ -586,7 +605,7 @@ class Console:
                     self._set_quietly(control.magnitude, min(choice[1], self.max_delay_ms))
 
     def close(self) -> None:
-        entities = (self._state_in, self._command_in, self._status_sub, self._alive_sub, self._view_pub)
+        entities = (self._state_in, self._command_in, self._status_sub, self._alive_sub, self._view_pub, self._arm_pub)
         for entity in (*entities, *self._delay_pubs.values()):
             entity.undeclare()  # type: ignore[attr-defined]
 

@@ -5,10 +5,16 @@ No clock, no I/O: the adapter passes decoded messages and monotonic times.
 Per sample: dt is the interval between sample stamps (the wheel's clock,
 clamped to [0, ``max_dt_s``]); the Kalman estimator takes the encoder angle,
 the law takes the estimated angle and velocity and the newest reference.
-Without any reference yet no command is produced; with a reference older
-than ``reference_timeout_s`` the law holds its last angle with zero
-derivatives (counted as ``stale_reference``). A wheel that restarted (its
-sequence counter went back) resets the estimator and the law.
+Without any reference yet no command is produced (``no_reference``). A wheel
+that restarted (its sequence counter went back) resets the estimator and the
+law.
+
+Stream supervision (``controller_node.supervision``): with the hand-wheel or
+the wheel-state stream stale, or latched off by an implausible message, the
+controller sends nothing (``withheld``), so the wheel's watchdog takes it to
+its safe state; ``stop_reason`` says why. A stale stream resumes after a run
+of fresh messages; a latch only after ``arm()``, an operator's re-arm, which
+also restarts the law and the estimator.
 
 Bumpless engagement. While the wheel is not engaged (waiting, or in its
 watchdog fault), the reference the law sees is offset to start at the
@@ -32,6 +38,7 @@ from dataclasses import dataclass, field
 from controller_node.base import ControlLaw
 from controller_node.estimator import EstimatorParams, VelocityEstimator
 from controller_node.registry import make_controller, resolve_gains
+from controller_node.supervision import StreamLimits, StreamSupervisor
 from foundation.messages import HandwheelCommand, TorqueCommand, WheelState
 from foundation.prefilter import PrefilterParams, ReferencePrefilter
 from foundation.signals import Measurement, Reference
@@ -41,7 +48,7 @@ NS = 1_000_000_000
 
 @dataclass(frozen=True, slots=True)
 class ControllerLoopParams:
-    reference_timeout_s: float = 0.25
+    streams: StreamLimits = field(default_factory=StreamLimits)
     max_dt_s: float = 0.05
     torque_limit_nm: float | None = None
     alignment: PrefilterParams = field(default_factory=PrefilterParams)
@@ -52,7 +59,7 @@ class ControllerCounters:
     samples: int = 0
     commands: int = 0
     no_reference: int = 0
-    stale_reference: int = 0
+    withheld: int = 0  # samples answered with nothing: a stream lost or latched off
     duplicate_samples: int = 0
     wheel_restarts: int = 0
     switches: int = 0
@@ -73,8 +80,8 @@ class ControllerCore:
         self.counters = ControllerCounters()
         self.gain_overrides = resolve_gains(controller, preset, gains)
         self.law: ControlLaw = make_controller(controller, self.gain_overrides, self.params.torque_limit_nm)
+        self.supervisor = StreamSupervisor(self.params.streams)
         self._reference: Reference | None = None
-        self._reference_ns = 0
         self._last_sample: WheelState | None = None
         self._seq = 0
         self._offset = ReferencePrefilter(self.params.alignment)  # aligned reference - driver's reference
@@ -98,8 +105,29 @@ class ControllerCore:
         return True
 
     def on_reference(self, command: HandwheelCommand, now_ns: int) -> None:
-        self._reference = Reference(command.angle_rad, command.velocity_rad_s, command.acceleration_rad_s2)
-        self._reference_ns = now_ns
+        if self.supervisor.on_reference(command, now_ns):
+            self._reference = Reference(command.angle_rad, command.velocity_rad_s, command.acceleration_rad_s2)
+
+    def arm(self, now_ns: int) -> bool:
+        """An operator's re-arm: while not commanding, or with the wheel not engaged, clear latched stream
+        faults and restart the law and the estimator (True); while in control, nothing to re-arm (False)."""
+        last = self._last_sample
+        if self.supervisor.may_command(now_ns) and last is not None and last.watchdog == "engaged":
+            self.supervisor.counters.arms_ignored += 1
+            return False
+        self.supervisor.arm()
+        self.law.reset()
+        self.estimator.reset()
+        self._reference = None
+        self._last_sample = None
+        return True
+
+    def stop_reason(self, now_ns: int) -> str:
+        """Why no commands go out now ("" while commanding)."""
+        return self.supervisor.reason(now_ns)
+
+    def commanding(self, now_ns: int) -> bool:
+        return self.supervisor.may_command(now_ns)
 
     def on_state(self, state: WheelState, now_ns: int) -> TorqueCommand | None:
         last = self._last_sample
@@ -112,13 +140,19 @@ class ControllerCore:
             else:
                 self.counters.duplicate_samples += 1
                 return None
+        if not self.supervisor.on_sample(state, last, now_ns):
+            self.counters.withheld += 1  # implausible: latched, and kept out of the estimator
+            return None
         self._last_sample = state
         self.counters.samples += 1
         dt = 0.0 if last is None else min(max((state.stamp_ns - last.stamp_ns) / NS, 0.0), self.params.max_dt_s)
         angle, velocity = self.estimator.step(state.measured_angle_rad, dt)
-        reference = self._fresh_reference(now_ns)
+        reference = self._reference
         if reference is None:
             self.counters.no_reference += 1
+            return None
+        if not self.supervisor.may_command(now_ns):
+            self.counters.withheld += 1
             return None
         reference = self._aligned(reference, Measurement(angle, velocity), state.watchdog == "engaged", dt)
         out = self.law.step(Measurement(angle, velocity), reference, dt)
@@ -157,12 +191,3 @@ class ControllerCore:
             reference.velocity + offset.velocity,
             reference.acceleration + offset.acceleration,
         )
-
-    def _fresh_reference(self, now_ns: int) -> Reference | None:
-        ref = self._reference
-        if ref is None:
-            return None
-        if (now_ns - self._reference_ns) / NS > self.params.reference_timeout_s:
-            self.counters.stale_reference += 1
-            return Reference(ref.angle)
-        return ref

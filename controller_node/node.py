@@ -1,10 +1,14 @@
 """Controller node adapter: ``ControllerCore`` driven by each wheel-state sample over Zenoh.
 
-Event-driven: it sleeps until any input arrives; each new wheel-state sample
-(the newest, latest-value-wins) gives one Kalman update, one law step and one
-torque command. References usually arrive between samples and are decoded
-then, off the sample-to-torque path. The newest hand-wheel command is the reference; a ControllerSelection
-on .../controller/select switches the law and gains at runtime.
+Event-driven: it sleeps until any input arrives (at most 50 ms, to notice a
+silent stream); each new wheel-state sample (the newest, latest-value-wins)
+gives one Kalman update, one law step and one torque command. Wheel states and
+hand-wheel commands are E2E-checked in their subscriber callbacks; only ok
+messages reach the core (status counters ``e2e.state.*``, ``e2e.handwheel.*``).
+The newest hand-wheel command is the reference; a ControllerSelection on
+.../controller/select switches the law and gains at runtime; an ArmCommand on
+.../wheel/arm clears latched stream faults and resets the E2E checks. The
+status's ``detail`` says why the controller is not commanding, if it is not.
 """
 
 from __future__ import annotations
@@ -15,24 +19,41 @@ import time
 
 from controller_node.loop import ControllerCore, ControllerLoopParams
 from controller_node.registry import parse_gains
+from controller_node.supervision import StreamLimits
+from foundation.e2e import E2EParams
 from foundation.keys import Keys
-from foundation.messages import ControllerSelection, HandwheelCommand, WheelState
+from foundation.messages import ArmCommand, ControllerSelection, HandwheelCommand, WheelState
 from foundation.node import node_io
 from foundation.runtime import Cadence, RollingStats, request_realtime
-from foundation.zenoh_io import control_publisher, subscribe_latest
+from foundation.zenoh_io import ProtectedPublisher, subscribe_latest, subscribe_protected
 from foundation.zenoh_settings import ZenohSettings
 
 
+def build_core(args: argparse.Namespace) -> ControllerCore:
+    """The controller core of the command line; ValueError (a usage error) on a bad law, gain or limit."""
+    streams = StreamLimits(
+        handwheel_timeout_s=args.handwheel_timeout,
+        sensor_timeout_s=args.sensor_timeout,
+        recovery_s=args.recovery_time,
+        max_angle_rad=args.max_angle,
+    )
+    return ControllerCore(
+        args.controller, parse_gains(args.gain), params=ControllerLoopParams(streams=streams), preset=args.preset
+    )
+
+
 def run(args: argparse.Namespace, stop: threading.Event) -> int:
+    core = build_core(args)
     request_realtime("controller", args.rt_priority)
-    core = ControllerCore(args.controller, parse_gains(args.gain), params=ControllerLoopParams(), preset=args.preset)
     keys = Keys(args.vehicle)
+    e2e = E2EParams(max_age_s=args.e2e_max_age)
     with node_io("controller", ZenohSettings.from_args(args), keys) as io:
-        torque_pub = control_publisher(io.session, keys.torque_command)
+        torque_pub = ProtectedPublisher(io.session, keys.torque_command)
         wake = threading.Event()  # any input: a reference arriving between samples is handled off the critical path
-        _s1, state_in = subscribe_latest(io.session, keys.wheel_state, wake)
-        _s2, reference_in = subscribe_latest(io.session, keys.handwheel_command, wake)
+        _s1, state_in = subscribe_protected(io.session, keys.wheel_state, WheelState, e2e, wake)
+        _s2, reference_in = subscribe_protected(io.session, keys.handwheel_command, HandwheelCommand, e2e, wake)
         _s3, select_in = subscribe_latest(io.session, keys.controller_select, wake)
+        _s4, arm_in = subscribe_latest(io.session, keys.arm, wake)
         compute_us = RollingStats()
         status = Cadence(0.1)
         selection_error = ""
@@ -40,14 +61,18 @@ def run(args: argparse.Namespace, stop: threading.Event) -> int:
             wake.wait(0.05)
             wake.clear()
             now = time.monotonic_ns()
-            reference = io.decode(HandwheelCommand, reference_in.take())
+            arm = io.decode(ArmCommand, arm_in.take())
+            if arm is not None and core.arm(now):
+                state_in.reset()
+                reference_in.reset()
+            reference = reference_in.take()
             if reference is not None:
                 core.on_reference(reference, now)
-            state = io.decode(WheelState, state_in.take())
+            state = state_in.take()
             if state is not None:
                 command = core.on_state(state, now)
                 if command is not None:
-                    torque_pub.put(command.encode())
+                    torque_pub.put(command)
                     compute_us.add((time.monotonic_ns() - now) / 1e3)
             selection = io.decode(ControllerSelection, select_in.take())
             if selection is not None:
@@ -58,15 +83,22 @@ def run(args: argparse.Namespace, stop: threading.Event) -> int:
                     io.count_rejected(ControllerSelection.SCHEMA)
                     selection_error = str(exc)
             if status.due():
+                commanding = core.commanding(now)
                 p50, p99, _ = compute_us.summary()
                 io.publish_status(
                     core.controller_name,
                     {
                         "compute_p50_us": p50,
                         "compute_p99_us": p99,
+                        "commanding": float(commanding),
                         **{f"gain.{k}": v for k, v in core.law.gains().items()},
                     },
-                    {**vars(core.counters), "state_overwritten": state_in.overwritten},
-                    detail=selection_error,
+                    {
+                        **vars(core.counters),
+                        **vars(core.supervisor.counters),
+                        **state_in.counters("state"),
+                        **reference_in.counters("handwheel"),
+                    },
+                    detail="; ".join(x for x in (core.stop_reason(now), selection_error) if x),
                 )
     return 0

@@ -47,6 +47,11 @@ class Keys:
         return f"{self.prefix}/controller/torque"
 
     @property
+    def arm(self) -> str:
+        """Operator re-arm (ArmCommand): the wheel and the controller listen."""
+        return f"{self.prefix}/wheel/arm"
+
+    @property
     def controller_select(self) -> str:
         return f"{self.prefix}/controller/select"
 

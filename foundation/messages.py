@@ -9,7 +9,11 @@ own clock, with no clock synchronisation between machines.
 Wire format: a JSON object, published with Zenoh encoding ``application/json``
 (any Zenoh client can read it). ``decode`` validates everything: a malformed
 payload raises ``MessageError`` (the nodes count and drop it), it never reaches
-a control law or the actuator.
+a control law or the actuator. The control messages (``E2E = True``: hand-wheel
+command, wheel state, torque command) go on the wire end-to-end protected, their
+JSON object extended by a data ID and a CRC (``foundation.e2e``); ``encode`` and
+``decode`` here are the plain body, which a receiver of a control key never
+accepts (the E2E check classifies it as corrupt).
 """
 
 from __future__ import annotations
@@ -42,19 +46,29 @@ def bounded(low: float, high: float, default: Any = MISSING) -> Any:
 @dataclass(frozen=True, slots=True)
 class Message:
     SCHEMA: ClassVar[str] = ""
-    VERSION: ClassVar[int] = 1
+    VERSION: ClassVar[int] = 2  # 2: the control messages carry E2E protection (foundation.e2e)
+    E2E: ClassVar[bool] = False  # a control message: on the wire only with a data ID and CRC
 
     seq: int = bounded(0, 2**63 - 1)
     stamp_ns: int = bounded(0, 2**63 - 1)
 
-    def encode(self) -> bytes:
-        body = {"schema": self.SCHEMA, "version": self.VERSION}
+    def to_body(self) -> dict[str, Any]:
+        """The JSON object of the message (schema, version, every field)."""
+        body: dict[str, Any] = {"schema": self.SCHEMA, "version": self.VERSION}
         for name in _field_specs(type(self)):
             body[name] = getattr(self, name)  # shallow: asdict()'s deep copy costs ~5x the JSON dump
-        return json.dumps(body, allow_nan=False, separators=(",", ":")).encode()
+        return body
+
+    def encode(self) -> bytes:
+        return dump_json(self.to_body())
 
     @classmethod
     def decode(cls: type[M], payload: bytes | bytearray | str) -> M:
+        return cls.from_body(cls.parse(payload))
+
+    @classmethod
+    def parse(cls, payload: bytes | bytearray | str) -> dict[str, Any]:
+        """The JSON object of a payload (size, syntax and type checked), not yet validated."""
         if len(payload) > MAX_PAYLOAD_BYTES:
             raise MessageError(f"{cls.SCHEMA}: payload of {len(payload)} bytes exceeds {MAX_PAYLOAD_BYTES}")
         try:
@@ -63,6 +77,11 @@ class Message:
             raise MessageError(f"{cls.SCHEMA}: not JSON ({type(exc).__name__})") from None
         if not isinstance(body, dict):
             raise MessageError(f"{cls.SCHEMA}: expected a JSON object, got {type(body).__name__}")
+        return body
+
+    @classmethod
+    def from_body(cls: type[M], body: dict[str, Any]) -> M:
+        """Validate a parsed JSON object (consumed) into a message; MessageError if it is not one."""
         if body.pop("schema", None) != cls.SCHEMA:
             raise MessageError(f"expected schema {cls.SCHEMA!r}")
         version = body.pop("version", None)
@@ -86,6 +105,9 @@ class Message:
         }
         for name, (kind, _, bounds) in _field_specs(cls).items():
             props[name] = _schema_of(kind, bounds)
+        if cls.E2E:  # on the wire a control message also carries its data ID and CRC (foundation.e2e)
+            for name in E2E_FIELDS:
+                props[name] = {"type": "integer", "minimum": 0, "maximum": 2**32 - 1}
         return {
             "$schema": "https://json-schema.org/draft/2020-12/schema",
             "title": cls.SCHEMA,
@@ -98,7 +120,10 @@ class Message:
 
 # -- the messages ------------------------------------------------------------------------------------------
 
-WatchdogState = Literal["waiting", "engaged", "fault"]
+# waiting: frozen until the first valid command; engaged; fault: the watchdog's safe state (no valid command
+# for the timeout), left by the next valid command; tripped: the safe state latched by loss-of-control
+# detection, left only after an operator's ArmCommand (wheel_node.wheel).
+WatchdogState = Literal["waiting", "engaged", "fault", "tripped"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -106,6 +131,7 @@ class HandwheelCommand(Message):
     """The driver's command: desired pinion angle th^d with smooth derivatives (key .../handwheel/command)."""
 
     SCHEMA: ClassVar[str] = "sbw.HandwheelCommand"
+    E2E: ClassVar[bool] = True
     angle_rad: float = bounded(-_ANGLE, _ANGLE, 0.0)
     velocity_rad_s: float = bounded(-_RATE, _RATE, 0.0)
     acceleration_rad_s2: float = bounded(-_RATE, _RATE, 0.0)
@@ -117,6 +143,7 @@ class WheelState(Message):
     """One wheel sample (key .../wheel/state): the encoder reading for control, truth for evaluation."""
 
     SCHEMA: ClassVar[str] = "sbw.WheelState"
+    E2E: ClassVar[bool] = True
     plant_time_s: float = bounded(0.0, 1e9, 0.0)
     measured_angle_rad: float = bounded(-_ANGLE, _ANGLE, 0.0)
     true_angle_rad: float = bounded(-_ANGLE, _ANGLE, 0.0)
@@ -134,6 +161,7 @@ class TorqueCommand(Message):
     """The controller's torque (key .../controller/torque), answering one wheel-state sample."""
 
     SCHEMA: ClassVar[str] = "sbw.TorqueCommand"
+    E2E: ClassVar[bool] = True
     torque_nm: float = bounded(-_TORQUE, _TORQUE, 0.0)
     sample_seq: int = bounded(0, 2**63 - 1, 0)
     sample_stamp_ns: int = bounded(0, 2**63 - 1, 0)
@@ -216,6 +244,15 @@ class ConsoleView(Message):
     steering_ratio: float = bounded(0.1, 100.0, 12.0)
 
 
+@dataclass(frozen=True, slots=True)
+class ArmCommand(Message):
+    """An operator's re-arm (key .../wheel/arm, from the console or ``sbw arm``): clears latched safety trips
+    on the wheel and the controller; the loop then re-engages on the next valid command."""
+
+    SCHEMA: ClassVar[str] = "sbw.ArmCommand"
+    operator: str = ""  # who asked: "console", "cli", ...
+
+
 ALL_MESSAGES: tuple[type[Message], ...] = (
     HandwheelCommand,
     WheelState,
@@ -226,10 +263,19 @@ ALL_MESSAGES: tuple[type[Message], ...] = (
     NetDelaySetting,
     NodeLog,
     ConsoleView,
+    ArmCommand,
 )
 
 
 # -- validation machinery ------------------------------------------------------------------------------------
+
+E2E_FIELDS = ("e2e_id", "crc")  # appended to a control message's JSON object by foundation.e2e
+
+
+def dump_json(body: dict[str, Any]) -> bytes:
+    """Compact JSON, NaN and Infinity refused (the one serialiser of every message)."""
+    return json.dumps(body, allow_nan=False, separators=(",", ":")).encode()
+
 
 _MAX_MAP_ENTRIES = 64
 _MAX_STRING = 256
@@ -353,6 +399,7 @@ def _schema_of(kind: Any, bounds: tuple[float, float] | None) -> dict[str, Any]:
 
 __all__ = [
     "ALL_MESSAGES",
+    "ArmCommand",
     "ConsoleView",
     "ControllerSelection",
     "HandwheelCommand",

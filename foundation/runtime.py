@@ -152,8 +152,10 @@ class RateKeeper:
 
     Sleeps until ``spin_s`` before the deadline, then yields in a short spin,
     which holds 1 kHz within tens of microseconds on Linux. ``wake`` (an Event)
-    lets an input interrupt the wait: ``wait`` then returns None early and the
-    caller handles the input and calls ``wait`` again for the same deadline.
+    lets an input interrupt the wait, and ``until_ns`` (a monotonic time, e.g.
+    a watchdog's deadline) ends it early: ``wait`` then returns None and the
+    caller handles the input or the deadline and calls ``wait`` again for the
+    same tick.
     """
 
     period_s: float
@@ -172,20 +174,23 @@ class RateKeeper:
         self._next_ns = time.monotonic_ns() + self._period_ns
         self._release_ns = self._next_ns
 
-    def wait(self, wake: threading.Event | None = None) -> int | None:
+    def wait(self, wake: threading.Event | None = None, until_ns: int | None = None) -> int | None:
         spin_ns = round(self.spin_s * NS)
         while True:
-            remaining = self._next_ns - time.monotonic_ns()
+            now = time.monotonic_ns()
+            remaining = self._next_ns - now
             if remaining <= 0:
                 break
             if wake is not None and wake.is_set():
                 return None
-            if remaining > spin_ns:
-                timeout = (remaining - spin_ns) / NS
+            if until_ns is not None and now >= until_ns:
+                return None
+            sleep_ns = remaining - spin_ns if until_ns is None else min(remaining - spin_ns, until_ns - now)
+            if sleep_ns > 0:
                 if wake is not None:
-                    wake.wait(timeout)
+                    wake.wait(sleep_ns / NS)
                 else:
-                    time.sleep(timeout)
+                    time.sleep(sleep_ns / NS)
             else:
                 time.sleep(0)
         now = time.monotonic_ns()

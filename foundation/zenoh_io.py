@@ -3,17 +3,28 @@
 Control traffic is latest-value-wins: publishers use CongestionControl.DROP,
 Priority.REAL_TIME and express; subscribers hand the newest payload to the
 loop through ``Latest`` (a callback that only stores bytes and sets an event).
+The control keys are end-to-end protected (``foundation.e2e``):
+``ProtectedPublisher`` adds the data ID and CRC, and ``ProtectedLatest``
+classifies every payload in the callback (a few microseconds, never blocking)
+and keeps only the newest *ok* message, so a flood of bad or replayed
+payloads can neither reach the loop nor push the newest good one out.
 """
 
 from __future__ import annotations
 
 import json
 import threading
+import time
 from dataclasses import dataclass, field
+from typing import Generic, TypeVar
 
 import zenoh
 
+from foundation.e2e import E2EParams, E2EReceiver, data_id, protect
+from foundation.messages import Message
 from foundation.zenoh_settings import LOOPBACK, ROUTER_PORT, ZenohSettings, loopback_mesh
+
+M = TypeVar("M", bound=Message)
 
 
 def one_line(exc: BaseException) -> str:
@@ -108,4 +119,82 @@ def subscribe_latest(
 ) -> tuple[zenoh.Subscriber, Latest]:
     """A depth-1 input; several inputs may share one ``event`` so a loop wakes on any of them."""
     latest = Latest(event=event) if event is not None else Latest()
+    return session.declare_subscriber(key, latest), latest
+
+
+class ProtectedPublisher:
+    """A control publisher that sends E2E-protected messages (data ID of its key, CRC)."""
+
+    def __init__(self, session: zenoh.Session, key: str) -> None:
+        self._publisher = control_publisher(session, key)
+        self.data_id = data_id(key)
+
+    def put(self, message: Message) -> None:
+        self._publisher.put(protect(message, self.data_id))
+
+    def undeclare(self) -> None:
+        self._publisher.undeclare()
+
+
+class ProtectedLatest(Generic[M]):
+    """Subscriber callback: classifies every payload (``E2EReceiver``) and keeps the newest ok message.
+
+    The event is set only for an ok message. A decoder fault (an exception the
+    checks did not expect) is counted as corrupt and never escapes into Zenoh.
+    """
+
+    def __init__(self, receiver: E2EReceiver[M], event: threading.Event | None = None) -> None:
+        self.receiver = receiver
+        self.event = event if event is not None else threading.Event()
+        self.overwritten = 0  # ok messages replaced by a newer one before the loop took them
+        self.decoder_faults = 0
+        self._message: M | None = None
+        self._lock = threading.Lock()
+
+    def __call__(self, sample: zenoh.Sample) -> None:
+        payload = sample.payload.to_bytes()
+        now = time.monotonic_ns()
+        with self._lock:
+            try:
+                _, message = self.receiver.receive(payload, now)
+            except Exception:  # a bug in a check must not kill Zenoh's thread or pass the payload on
+                self.receiver.counts.by_class["corrupt"] += 1
+                self.decoder_faults += 1
+                return
+            if message is None:
+                return
+            if self._message is not None:
+                self.overwritten += 1
+            self._message = message
+        self.event.set()
+
+    def take(self) -> M | None:
+        """The newest ok message since the last take (None if nothing new). Does not clear a shared event."""
+        with self._lock:
+            message, self._message = self._message, None
+        return message
+
+    def reset(self) -> None:
+        """Forget the stream (an operator's re-arm) and any message not yet taken."""
+        with self._lock:
+            self.receiver.reset()
+            self._message = None
+
+    def counters(self, stream: str) -> dict[str, int]:
+        with self._lock:
+            out = self.receiver.counts.as_counters(stream)
+        out[f"e2e.{stream}.overwritten"] = self.overwritten
+        out[f"e2e.{stream}.decoder_faults"] = self.decoder_faults
+        return out
+
+
+def subscribe_protected(
+    session: zenoh.Session,
+    key: str,
+    cls: type[M],
+    params: E2EParams | None = None,
+    event: threading.Event | None = None,
+) -> tuple[zenoh.Subscriber, ProtectedLatest[M]]:
+    """A depth-1 input of E2E-checked ``cls`` messages on ``key``."""
+    latest = ProtectedLatest(E2EReceiver(cls, key, params), event)
     return session.declare_subscriber(key, latest), latest

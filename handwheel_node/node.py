@@ -1,7 +1,8 @@
 """Hand-wheel node adapter: publishes ``HandwheelCore``'s reference at the loop rate over Zenoh.
 
 A HandwheelSetting on .../handwheel/set switches the profile or moves the
-manual target (the console's slider) at runtime.
+manual target (the console's slider) at runtime. The commands go out
+E2E-protected (``foundation.e2e``): data ID of the key, counter = seq, CRC.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from foundation.keys import Keys
 from foundation.messages import HandwheelCommand, HandwheelSetting
 from foundation.node import node_io
 from foundation.runtime import Cadence, RateKeeper, request_realtime
-from foundation.zenoh_io import control_publisher, subscribe_latest
+from foundation.zenoh_io import ProtectedPublisher, subscribe_latest
 from foundation.zenoh_settings import ZenohSettings
 from handwheel_node.source import HandwheelCore
 
@@ -27,7 +28,7 @@ def run(args: argparse.Namespace, stop: threading.Event) -> int:
     keys = Keys(args.vehicle)
     request_realtime("handwheel", args.rt_priority)  # starved, it publishes in bursts and Zenoh drops some
     with node_io("handwheel", ZenohSettings.from_args(args), keys) as io:
-        pub = control_publisher(io.session, keys.handwheel_command)
+        pub = ProtectedPublisher(io.session, keys.handwheel_command)
         _sub, setting_in = subscribe_latest(io.session, keys.handwheel_set)
         rate = RateKeeper(1.0 / args.rate, spin_s=0.0)  # a reference needs no spin-accurate ticks
         status = Cadence(0.1)
@@ -58,7 +59,7 @@ def run(args: argparse.Namespace, stop: threading.Event) -> int:
                 acceleration_rad_s2=ref.acceleration,
                 profile=core.spec,
             )
-            pub.put(msg.encode())
+            pub.put(msg)
             if status.due():
                 io.publish_status(
                     core.spec,

@@ -52,18 +52,54 @@ def wheel_args(p: argparse.ArgumentParser) -> None:
         metavar="N",
         help="samples a command may answer; cover max-command-age at the rate (default 512)",
     )
+    p.add_argument(
+        "--recovery-hysteresis",
+        type=float,
+        default=0.0,
+        help="after a watchdog fault, seconds of valid commands before re-engaging (default 0: the first)",
+    )
+    p.add_argument("--no-end-stops", action="store_true", help="a plant without rack end stops (the thesis's)")
+    p.add_argument("--angle-limit", type=float, default=8.5, help="software pinion angle limit, rad (default 8.5)")
+    p.add_argument(
+        "--angle-rate-limit", type=float, default=15.0, help="software pinion rate limit, rad/s (default 15)"
+    )
+    p.add_argument("--no-travel-limits", action="store_true", help="no software angle or rate limit")
+    p.add_argument("--no-loss-of-control", action="store_true", help="do not trip on a lost wheel")
+    add_e2e_arg(p)
     p.add_argument("--seed", type=int, default=0, help="encoder noise seed")
     p.add_argument("--spin", type=float, default=0.0, help="busy-wait this long (s) before each deadline (default 0)")
+
+
+def add_e2e_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--e2e-max-age",
+        type=float,
+        default=0.2,
+        help="E2E freshness: a control message this much slower than its stream's fastest is stale (default 0.2 s)",
+    )
 
 
 def controller_args(p: argparse.ArgumentParser) -> None:
     add_rt_priority_arg(p)
     p.add_argument("--controller", choices=CONTROLLERS, default="adaptive", help="control law (default adaptive)")
     add_gain_arg(p)
+    p.add_argument(
+        "--handwheel-timeout", type=float, default=0.1, help="stop commanding after this long without a reference, s"
+    )
+    p.add_argument(
+        "--sensor-timeout", type=float, default=0.05, help="a wheel-state stream silent this long is lost, s"
+    )
+    p.add_argument(
+        "--recovery-time", type=float, default=0.2, help="fresh messages of a lost stream for this long to resume, s"
+    )
+    p.add_argument(
+        "--max-angle", type=float, default=10.0, help="a reference or measured angle beyond this is implausible, rad"
+    )
+    add_e2e_arg(p)
 
 
 def handwheel_args(p: argparse.ArgumentParser) -> None:
-    add_rt_priority_arg(p)
+    add_rt_priority_arg(p)  # a stalled hand-wheel stops the loop (the controller's stream watch)
     p.add_argument("--profile", default="sine", help=PROFILE_HELP)
     p.add_argument("--rate", type=float, default=1000.0, help="publish rate in Hz (default 1000)")
 

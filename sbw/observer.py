@@ -2,7 +2,9 @@
 every torque command), the newest status of each node, and which nodes are alive.
 
 Callbacks only append raw payloads (decoding happens in ``snapshot``), so the
-observer never slows the loop it measures.
+observer never slows the loop it measures. Wheel states and torque commands are
+read through their E2E protection (CRC and data ID checked; the counter checks
+are the nodes' business: an observer keeps everything intact it sees).
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ from dataclasses import dataclass, field
 
 import zenoh
 
+from foundation.e2e import data_id, unprotect
 from foundation.keys import Keys
 from foundation.messages import MessageError, NodeStatus, TorqueCommand, WheelState
 
@@ -39,6 +42,7 @@ class Observer:
 
     def __post_init__(self) -> None:
         k = self.keys
+        self._state_id, self._command_id = data_id(k.wheel_state), data_id(k.torque_command)
         self._entities = [
             self.session.declare_subscriber(k.wheel_state, self._on_state),
             self.session.declare_subscriber(k.all_status, self._on_status),
@@ -85,7 +89,7 @@ class Observer:
     def latest_state(self) -> WheelState | None:
         for payload in reversed(self._states[-10:]):
             try:
-                return WheelState.decode(payload)
+                return unprotect(WheelState, payload, self._state_id)
             except MessageError:
                 continue
         return None
@@ -107,12 +111,12 @@ class Observer:
         states, commands = [], []
         for payload in list(self._states):
             try:
-                states.append(WheelState.decode(payload))
+                states.append(unprotect(WheelState, payload, self._state_id))
             except MessageError:
                 rejected += 1
         for payload in list(self._commands):
             try:
-                commands.append(TorqueCommand.decode(payload))
+                commands.append(unprotect(TorqueCommand, payload, self._command_id))
             except MessageError:
                 rejected += 1
         with self._lock:

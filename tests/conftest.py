@@ -138,7 +138,7 @@ class Cluster:
         per_node = {
             "wheel": ["wheel", "--rt-priority", "50"],
             "controller": ["controller", "--controller", "adaptive", "--rt-priority", "50"],
-            "handwheel": ["handwheel", "--profile", "sine"],
+            "handwheel": ["handwheel", "--profile", "sine", "--rt-priority", "50"],
         }
         settings = settings or node_settings(topology, name, self.ports)
         return [*per_node[name], *extra, "--vehicle", self.vehicle, *settings.as_flags()]
@@ -193,10 +193,19 @@ class Cluster:
         self._observers.append(observer)
         return observer
 
-    def publisher(self, session, key: str):
+    def publisher(self, session, key: str, lossless: bool = False):
+        """A control publisher on ``key``; ``lossless``: blocks instead of dropping under congestion, so a
+        test can count on every message reaching the subscribers."""
+        import zenoh
+
         from foundation.zenoh_io import control_publisher
 
-        pub = control_publisher(session, key)
+        if lossless:
+            pub = session.declare_publisher(
+                key, encoding=zenoh.Encoding.APPLICATION_JSON, congestion_control=zenoh.CongestionControl.BLOCK
+            )
+        else:
+            pub = control_publisher(session, key)
         self._publishers.append(pub)
         return pub
 

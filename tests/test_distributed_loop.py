@@ -17,9 +17,12 @@ import os
 import signal
 import subprocess
 import time
+import zlib
 
 import pytest
 
+from foundation.e2e import E2E_CLASSES, data_id
+from foundation.e2e import protect as e2e_protect
 from foundation.messages import TorqueCommand
 from sbw.evaluation import engaged, live_run, replay_inputs
 from sim.replay import ReplaySetup, replay
@@ -158,8 +161,18 @@ def test_watchdog_on_controller_loss_and_recovery_on_restart(cluster):
 # --- d. malformed torque commands ---------------------------------------------------------------------------
 
 
-def _hostile_commands(latest, seq: int) -> list[tuple[str, bytes]]:
-    """Garbage and well-formed-but-invalid torque commands; the real ones answer the newest real sample."""
+def _protected(body: dict, key: str) -> bytes:
+    """``body`` with a correct E2E trailer for ``key`` (whatever it holds: NaN too, as a foreign sender may)."""
+    head = json.dumps({**body, "e2e_id": data_id(key)}, separators=(",", ":")).encode()[:-1]
+    return head + b',"crc":%d}' % zlib.crc32(head)
+
+
+def _hostile_commands(latest, seq: int, key: str) -> list[tuple[str, bytes]]:
+    """Garbage, unprotected, and E2E-intact but invalid torque commands; the real ones answer the newest sample.
+
+    The intact ones carry the attacker's own counter ``seq`` (an E2E wrong sequence while the controller's
+    stream lives); those that also decode answer unknown samples or the wrong stamp (the wheel's own checks).
+    """
     real = TorqueCommand(
         seq=seq,
         stamp_ns=time.monotonic_ns(),
@@ -169,19 +182,25 @@ def _hostile_commands(latest, seq: int) -> list[tuple[str, bytes]]:
         reference_angle_rad=latest.true_angle_rad,
         controller="attacker",
     )
-    body = json.loads(real.encode())
+    body = real.to_body()
     return [
         ("garbage", os.urandom(24)),
         ("garbage", b"{"),
         ("garbage", b"[]"),
         ("garbage", b'{"schema":"sbw.TorqueCommand"}'),
-        ("unknown sample", TorqueCommand(seq=seq, stamp_ns=1, torque_nm=39.0, sample_seq=10**12 + seq).encode()),
-        ("wrong stamp", json.dumps({**body, "sample_stamp_ns": latest.stamp_ns + 1}).encode()),
-        ("torque beyond bounds", json.dumps({**body, "torque_nm": 1.0e6}).encode()),
-        ("NaN torque", json.dumps({**body, "torque_nm": math.nan}).encode()),
-        ("Infinity torque", json.dumps({**body, "torque_nm": -math.inf}).encode()),
-        ("unknown field", json.dumps({**body, "override": True}).encode()),
+        ("unprotected", real.encode()),
+        ("unknown sample", protect(TorqueCommand(seq=seq, stamp_ns=real.stamp_ns, sample_seq=10**12 + seq), key)),
+        ("wrong stamp", _protected({**body, "sample_stamp_ns": latest.stamp_ns + 1}, key)),
+        ("torque beyond bounds", _protected({**body, "torque_nm": 1.0e6}, key)),
+        ("NaN torque", _protected({**body, "torque_nm": math.nan}, key)),
+        ("Infinity torque", _protected({**body, "torque_nm": -math.inf}, key)),
+        ("unknown field", _protected({**body, "override": True}, key)),
+        ("bit flip", bytes(b ^ (i == 20) for i, b in enumerate(protect(real, key)))),
     ]
+
+
+def protect(message, key: str) -> bytes:
+    return e2e_protect(message, data_id(key))
 
 
 @pytest.mark.zenoh
@@ -193,7 +212,8 @@ def test_malformed_torque_commands_never_move_the_wheel(cluster):
     before = observer.status("wheel")
     assert before is not None and before.state == "engaged"
 
-    attacker = cluster.publisher(cluster.session(), cluster.keys.torque_command)
+    key = cluster.keys.torque_command
+    attacker = cluster.publisher(cluster.session(), key, lossless=True)
     sent: dict[str, int] = {}
     latest = observer.latest_state()
     observer.clear()
@@ -201,7 +221,7 @@ def test_malformed_torque_commands_never_move_the_wheel(cluster):
     seq = 0
     while time.monotonic() - start < 2.0:
         latest = observer.latest_state() or latest
-        for kind, payload in _hostile_commands(latest, seq):
+        for kind, payload in _hostile_commands(latest, seq, key):
             attacker.put(payload)
             sent[kind] = sent.get(kind, 0) + 1
             time.sleep(0.0005)
@@ -213,11 +233,13 @@ def test_malformed_torque_commands_never_move_the_wheel(cluster):
     cluster.assert_running()
     after = cluster.wait_status(observer, "wheel", lambda s: s.seq > before.seq + 3, 2.0)
     assert after is not None
-    rejected_decode = counter(after, "rejected.sbw.TorqueCommand") - counter(before, "rejected.sbw.TorqueCommand")
-    rejected_unknown = counter(after, "rejected_unknown_sample") - counter(before, "rejected_unknown_sample")
+    refused = {c: counter(after, f"e2e.torque.{c}") - counter(before, f"e2e.torque.{c}") for c in E2E_CLASSES}
     print(f"\nsent {sum(sent.values())} hostile commands ({rate:.0f}/s): {sent}")
-    print(f"wheel rejected {rejected_decode:.0f} at decode, {rejected_unknown:.0f} as answering unknown samples")
-    assert rejected_decode > 0 and rejected_unknown > 0, (after.counters, before.counters)
+    print(f"the wheel's E2E classes meanwhile: {refused}")
+    intact = sent["unknown sample"] + sent["wrong stamp"]  # intact, decodable, the attacker's own counter
+    assert refused["corrupt"] == sum(sent.values()) - intact, refused
+    assert refused["wrong_sequence"] == intact, refused
+    assert counter(after, "e2e.torque.decoder_faults") == 0
 
     states = sorted(engaged(snap.states), key=lambda s: s.seq)
     assert len(states) > 200, f"{len(states)} engaged samples in 2 s"
@@ -268,7 +290,7 @@ def test_invalid_commands_cannot_take_over_a_faulted_wheel(cluster):
         start, seq, sent = time.monotonic(), 0, 0
         while time.monotonic() - start < 1.0:
             latest = observer.latest_state() or latest
-            for _, payload in _hostile_commands(latest, seq):
+            for _, payload in _hostile_commands(latest, seq, cluster.keys.torque_command):
                 attacker.put(payload)
                 sent += 1
                 time.sleep(0.0005)
@@ -295,7 +317,7 @@ def test_invalid_commands_cannot_take_over_a_faulted_wheel(cluster):
                 reference_angle_rad=latest.true_angle_rad,
                 controller="test",
             )
-            attacker.put(valid.encode())
+            attacker.put(protect(valid, cluster.keys.torque_command))
             time.sleep(0.01)
         control = cluster.wait_status(
             observer, "wheel", lambda s: counter(s, "commands_applied") > counter(after, "commands_applied"), 2.0
@@ -307,49 +329,55 @@ def test_invalid_commands_cannot_take_over_a_faulted_wheel(cluster):
     cluster.assert_running()
 
 
-# Payloads that are not valid messages but make decode() raise something other than MessageError
-# (see tests/test_messages.py); NodeIO.decode catches only MessageError, so the node dies.
+# Payloads that are not valid messages but once made decode() raise something other than MessageError
+# (see tests/test_messages.py), each behind a correct E2E trailer so that it reaches the JSON parser.
 HUGE_INT = "1" + "0" * 400
 
 
-def _nan_command() -> bytes:
-    return TorqueCommand(seq=1, stamp_ns=1).encode().replace(b'"torque_nm":0.0', b'"torque_nm":NaN')
+def _with_crc(text: bytes, key: str) -> bytes:
+    """A JSON object's text with the E2E data ID of ``key`` and a correct CRC appended."""
+    head = text[:-1] + b',"e2e_id":%d' % data_id(key)
+    return head + b',"crc":%d}' % zlib.crc32(head)
 
 
-def _huge_int_command() -> bytes:
-    return TorqueCommand(seq=1, stamp_ns=1).encode().replace(b'"torque_nm":0.0', f'"torque_nm":{HUGE_INT}'.encode())
+def _nan_command(key: str) -> bytes:
+    return _with_crc(TorqueCommand(seq=1, stamp_ns=1).encode().replace(b'"torque_nm":0.0', b'"torque_nm":NaN'), key)
 
 
-def _deeply_nested() -> bytes:
-    return b"[" * 5000 + b"]" * 5000
+def _huge_int_command(key: str) -> bytes:
+    body = TorqueCommand(seq=1, stamp_ns=1).encode().replace(b'"torque_nm":0.0', f'"torque_nm":{HUGE_INT}'.encode())
+    return _with_crc(body, key)
 
 
-def _huge_int_state() -> bytes:
+def _deeply_nested(key: str) -> bytes:
+    return _with_crc(b'{"a":' + b"[" * 5000 + b"]" * 5000 + b"}", key)
+
+
+def _huge_int_state(key: str) -> bytes:
     from foundation.messages import WheelState
 
-    return (
-        WheelState(seq=1, stamp_ns=1).encode().replace(b'"true_angle_rad":0.0', f'"true_angle_rad":{HUGE_INT}'.encode())
-    )
+    body = WheelState(seq=1, stamp_ns=1).encode()
+    return _with_crc(body.replace(b'"true_angle_rad":0.0', f'"true_angle_rad":{HUGE_INT}'.encode()), key)
 
 
 HOSTILE = {
-    "wheel-NaN": ("wheel", "torque_command", "sbw.TorqueCommand", _nan_command),
-    "wheel-huge-integer": ("wheel", "torque_command", "sbw.TorqueCommand", _huge_int_command),
-    "wheel-deep-nesting": ("wheel", "torque_command", "sbw.TorqueCommand", _deeply_nested),
-    "controller-huge-integer": ("controller", "wheel_state", "sbw.WheelState", _huge_int_state),
+    "wheel-NaN": ("wheel", "torque_command", "e2e.torque.corrupt", _nan_command),
+    "wheel-huge-integer": ("wheel", "torque_command", "e2e.torque.corrupt", _huge_int_command),
+    "wheel-deep-nesting": ("wheel", "torque_command", "e2e.torque.corrupt", _deeply_nested),
+    "controller-huge-integer": ("controller", "wheel_state", "e2e.state.corrupt", _huge_int_state),
 }
 
 
 @pytest.mark.zenoh
 @pytest.mark.parametrize("case", list(HOSTILE))
 def test_a_node_survives_a_hostile_payload(cluster, case):
-    node, key, schema, make = HOSTILE[case]
+    node, key, counted_as, make = HOSTILE[case]
     observer = cluster.observer()
     cluster.start_node(node)
     up = cluster.wait_status(observer, node, lambda s: True, 20.0)
     assert up is not None, cluster.logs()
     publisher = cluster.publisher(cluster.session(), getattr(cluster.keys, key))
-    payload = make()
+    payload = make(getattr(cluster.keys, key))
     for _ in range(5):
         publisher.put(payload)
         time.sleep(0.1)
@@ -357,7 +385,7 @@ def test_a_node_survives_a_hostile_payload(cluster, case):
     deadline = time.monotonic() + 3.0
     counted = None
     while counted is None and process.poll() is None and time.monotonic() < deadline:
-        counted = cluster.wait_status(observer, node, lambda s: counter(s, f"rejected.{schema}") >= 1, 0.1)
+        counted = cluster.wait_status(observer, node, lambda s: counter(s, counted_as) >= 1, 0.1)
     alive = process.poll() is None
     assert alive and counted is not None, (
         f"{node} {'alive' if alive else f'exited with {process.returncode}'} after a {len(payload)}-byte "

@@ -21,7 +21,9 @@ import pytest
 
 from foundation.messages import (
     ALL_MESSAGES,
+    E2E_FIELDS,
     MAX_PAYLOAD_BYTES,
+    ArmCommand,
     ConsoleView,
     ControllerSelection,
     HandwheelCommand,
@@ -89,6 +91,7 @@ EXAMPLES: dict[type[Message], Message] = {
     NetDelaySetting: NetDelaySetting(seq=11, stamp_ns=12, up="jitter:0.01:0.03", down=""),
     NodeLog: NodeLog(seq=2, stamp_ns=11, node="wheel", level="warning", text="CPU wake-up latency not held"),
     ConsoleView: ConsoleView(seq=5, stamp_ns=12, speed_kmh=55.0, steering_ratio=14.5),
+    ArmCommand: ArmCommand(seq=11, stamp_ns=12, operator="console"),
 }
 
 
@@ -163,9 +166,10 @@ BAD_PAYLOADS: dict[str, tuple[type[Message], bytes | str]] = {
     "wrong schema": (TorqueCommand, WS.encode()),
     "schema missing": (TorqueCommand, without_field(TC, "schema")),
     "schema not a string": (TorqueCommand, with_field(TC, "schema", 1)),
-    "wrong version": (TorqueCommand, with_field(TC, "version", 2)),
+    "wrong version": (TorqueCommand, with_field(TC, "version", Message.VERSION + 1)),
+    "previous version": (TorqueCommand, with_field(TC, "version", Message.VERSION - 1)),
     "version missing": (TorqueCommand, without_field(TC, "version")),
-    "version as string": (TorqueCommand, with_field(TC, "version", "1")),
+    "version as string": (TorqueCommand, with_field(TC, "version", str(Message.VERSION))),
     "missing seq": (TorqueCommand, without_field(TC, "seq")),
     "missing stamp_ns": (WheelState, without_field(WS, "stamp_ns")),
     "unknown field": (TorqueCommand, with_field(TC, "brake", 1.0)),
@@ -238,12 +242,12 @@ HOSTILE_PAYLOADS: dict[str, tuple[type[Message], bytes]] = {
     "deeply nested json": (TorqueCommand, b"[" * 5000 + b"]" * 5000),
     "deeply nested field": (
         TorqueCommand,
-        b'{"schema":"sbw.TorqueCommand","version":1,"seq":1,"stamp_ns":1,"gains":{"a":'
+        b'{"schema":"sbw.TorqueCommand","version":2,"seq":1,"stamp_ns":1,"gains":{"a":'
         + b"[" * 5000
         + b"]" * 5000
         + b"}}",
     ),
-    # version true == 1 in Python: accepted, although the message's own json_schema() says const 1
+    # version true == 1 in Python: was accepted as version 1, although json_schema() says const 1
     "version true": (TorqueCommand, with_field(TC, "version", True)),
 }
 
@@ -336,7 +340,8 @@ def test_json_schema_describes_the_message(cls):
     assert schema["title"] == cls.SCHEMA
     assert schema["type"] == "object" and schema["additionalProperties"] is False
     assert {"schema", "version", "seq", "stamp_ns"} <= set(schema["required"])
-    assert set(schema["properties"]) == set(body_of(EXAMPLES[cls]))
+    wire_only = set(E2E_FIELDS) if cls.E2E else set()  # the E2E data ID and CRC (foundation.e2e)
+    assert set(schema["properties"]) == set(body_of(EXAMPLES[cls])) | wire_only
     json.dumps(schema)  # serialisable as is
 
 
@@ -354,7 +359,7 @@ def mutations(cls: type[Message]) -> dict[str, dict[str, Any]]:
         "unknown property": {**body, "extra": 1},
         "missing seq": {k: v for k, v in body.items() if k != "seq"},
         "wrong schema": {**body, "schema": "sbw.Other"},
-        "wrong version": {**body, "version": 2},
+        "wrong version": {**body, "version": Message.VERSION + 1},
         "bool seq": {**body, "seq": True},
         "negative seq": {**body, "seq": -1},
         "string stamp": {**body, "stamp_ns": "5"},

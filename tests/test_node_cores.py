@@ -7,8 +7,10 @@ trips to the safe damping torque -c th' (within the actuator limits) and the
 next valid command re-engages; the loop delay and tracking error reported for
 an applied command are those of the sample it answers.
 
-ControllerCore: no command without a reference; a stale reference is held with
-zero derivatives; duplicate samples are ignored; a wheel restart resets the
+ControllerCore: no command without a reference; a stale hand-wheel stream stops
+the commands until fresh references have come for the recovery time; implausible
+references or samples latch the commands off until a re-arm; duplicate samples
+are ignored; a wheel restart resets the
 estimator and the law; ``select`` switches the law or leaves it alone on a bad
 selection; a non-finite law output is not sent; bumpless engagement.
 
@@ -352,21 +354,51 @@ def test_controller_answers_each_sample_with_its_seq_and_stamp():
     assert TorqueCommand.decode(command.encode()) == command
 
 
-def test_stale_reference_is_held_with_zero_derivatives():
-    core = ControllerCore()
+def test_stale_handwheel_stream_stops_commands_until_fresh_ones_arrive_for_the_recovery_time():
+    core = ControllerCore()  # hand-wheel timeout 0.1 s, recovery 0.2 s
     core.on_reference(handwheel(0.3, 1.0, 2.0), T0)
-    fresh = core.on_state(wheel_state(1, T0 + 100 * MS, 0.3), T0 + 250 * MS)  # exactly the timeout: fresh
+    fresh = core.on_state(wheel_state(1, T0 + 10 * MS, 0.3), T0 + 100 * MS)  # exactly the timeout: fresh
     assert fresh.reference_velocity_rad_s == 1.0 and fresh.reference_acceleration_rad_s2 == 2.0
-    assert core.counters.stale_reference == 0
-    stale = core.on_state(wheel_state(2, T0 + 101 * MS, 0.3), T0 + 251 * MS)
-    assert stale is not None
-    assert stale.reference_angle_rad == 0.3
-    assert stale.reference_velocity_rad_s == 0.0 and stale.reference_acceleration_rad_s2 == 0.0
-    assert core.counters.stale_reference == 1
-    core.on_reference(handwheel(0.4, 0.5, 0.0, seq=2), T0 + 300 * MS)
-    again = core.on_state(wheel_state(3, T0 + 301 * MS, 0.3), T0 + 301 * MS)
-    assert (again.reference_angle_rad, again.reference_velocity_rad_s) == (0.4, 0.5)
-    assert core.counters.stale_reference == 1
+    assert core.counters.withheld == 0 and core.stop_reason(T0 + 100 * MS) == ""
+    assert core.on_state(wheel_state(2, T0 + 11 * MS, 0.3), T0 + 101 * MS) is None  # stale: nothing sent
+    assert core.counters.withheld == 1 and core.supervisor.counters.handwheel_lost == 1
+    assert "hand-wheel stream lost" in core.stop_reason(T0 + 101 * MS)
+    # fresh references again: still nothing for 0.2 s, then commands resume (never on the first one back)
+    sent = []
+    for k in range(0, 260):
+        now = T0 + 300 * MS + k * MS
+        core.on_reference(handwheel(0.4, 0.5, 0.0, seq=2 + k), now)
+        sent.append(core.on_state(wheel_state(3 + k, now, 0.3), now) is not None)
+    assert not any(sent[:200]) and all(sent[200:]), sent.index(True)
+    assert core.supervisor.counters.handwheel_recoveries == 1 and core.stop_reason(T0 + 600 * MS) == ""
+
+
+def test_implausible_streams_latch_until_an_operator_re_arm():
+    core = ControllerCore()
+    core.on_reference(handwheel(0.0), T0)
+    assert core.on_state(wheel_state(1, T0, 0.0), T0) is not None
+    core.on_reference(handwheel(12.0, seq=2), T0 + MS)  # beyond the 10 rad of any rack: implausible
+    assert core.supervisor.counters.implausible_handwheel == 1
+    for k in range(2, 400):  # latched: good references and samples change nothing
+        now = T0 + k * MS
+        core.on_reference(handwheel(0.0, seq=k + 1), now)
+        assert core.on_state(wheel_state(k, now, 0.0, "fault"), now) is None
+    assert "latched: implausible hand-wheel command" in core.stop_reason(T0 + 400 * MS)
+    assert core.arm(T0 + 400 * MS) is True and core.supervisor.counters.arms == 1
+    core.on_reference(handwheel(0.0, seq=500), T0 + 401 * MS)
+    assert core.on_state(wheel_state(401, T0 + 401 * MS, 0.0, "fault"), T0 + 401 * MS) is not None
+    # a wheel sample whose angle jumps faster than any pinion turns (0.5 rad in 1 ms) latches too
+    core.on_reference(handwheel(0.0, seq=501), T0 + 402 * MS)
+    assert core.on_state(wheel_state(402, T0 + 402 * MS, 0.5), T0 + 402 * MS) is None
+    assert core.supervisor.counters.implausible_sensor == 1
+    assert "implausible wheel sample (angle jumped 0.500 rad in 1.0 ms)" in core.stop_reason(T0 + 402 * MS)
+    # engaged and commanding, a re-arm has nothing to do and resets nothing
+    core.arm(T0 + 403 * MS)
+    core.on_reference(handwheel(0.0, seq=502), T0 + 404 * MS)
+    core.on_state(wheel_state(404, T0 + 404 * MS, 0.0), T0 + 404 * MS)
+    gains = core.law.gains()
+    assert core.arm(T0 + 405 * MS) is False and core.supervisor.counters.arms_ignored == 1
+    assert core.law.gains() == gains
 
 
 def test_duplicate_and_reordered_samples_are_ignored():
@@ -524,15 +556,16 @@ def test_bumpless_alignment_restarts_after_a_fault():
         now = T0 + k * MS
         core.on_reference(handwheel(0.0), now)
         core.on_state(wheel_state(k, now, 0.0), now)
-    # the wheel faults and drifts to 0.3 rad; when it re-engages the reference starts there again
-    for k in range(3001, 3101):
+    # the wheel faults and drifts to 0.3 rad (at 3 rad/s, then rests); when it re-engages the reference
+    # starts there again
+    for k in range(3001, 3601):
         now = T0 + k * MS
         core.on_reference(handwheel(0.0), now)
-        command = core.on_state(wheel_state(k, now, 0.3, "fault"), now)
+        command = core.on_state(wheel_state(k, now, 0.3 * min(k - 3000, 100) / 100, "fault"), now)
     assert command.reference_angle_rad == pytest.approx(core.estimator.angle, abs=1e-12)
     now += MS
     core.on_reference(handwheel(0.0), now)
-    first = core.on_state(wheel_state(3101, now, 0.3), now)
+    first = core.on_state(wheel_state(3601, now, 0.3), now)
     assert abs(first.reference_angle_rad - command.reference_angle_rad) < 2e-3
 
 

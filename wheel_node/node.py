@@ -2,8 +2,13 @@
 
 Every period (1 kHz by default, absolute deadlines) it publishes a wheel-state
 sample; between samples it sleeps on the torque input and applies a command
-the moment one arrives. Status at 10 Hz: rate, lateness, deadline misses,
-loop delay percentiles, watchdog state, counters.
+the moment one arrives, and it wakes at the watchdog's deadline, so the safe
+state follows the last command by the timeout, not by the timeout plus a tick.
+Torque commands are E2E-checked in the subscriber callback; only ok ones reach
+the core. An ArmCommand on .../wheel/arm re-arms a tripped wheel (and resets
+the E2E check of the torque stream). Status at 10 Hz: rate, lateness, deadline
+misses, loop delay percentiles, state and why (``detail``), safe-state
+latency, counters (the core's and the E2E classes ``e2e.torque.*``).
 """
 
 from __future__ import annotations
@@ -12,62 +17,81 @@ import argparse
 import threading
 import time
 
+from foundation.e2e import E2EParams
 from foundation.keys import Keys
-from foundation.messages import TorqueCommand
+from foundation.messages import ArmCommand, TorqueCommand
 from foundation.node import node_io
 from foundation.runtime import Cadence, RateKeeper, RollingStats, request_realtime
-from foundation.zenoh_io import control_publisher, subscribe_latest
+from foundation.zenoh_io import ProtectedPublisher, subscribe_latest, subscribe_protected
 from foundation.zenoh_settings import ZenohSettings
 from wheel_node.actuator import Actuator, ActuatorLimits
-from wheel_node.plant import PlantParams, PlantState, SbwPlant
+from wheel_node.limiter import TravelLimits
+from wheel_node.plant import EndStop, PlantParams, PlantState, SbwPlant
 from wheel_node.sensor import Encoder, EncoderParams
+from wheel_node.supervision import LossOfControlParams
 from wheel_node.wheel import WheelCore, WheelParams
 
 
 def build_core(args: argparse.Namespace) -> WheelCore:
+    """The wheel core of the command line; ValueError (a usage error) on inconsistent limits."""
     limits = ActuatorLimits.realistic() if args.torque_limit is None else ActuatorLimits(args.torque_limit, None)
     if args.no_actuator_limits:
         limits = ActuatorLimits()
-    return WheelCore(
-        SbwPlant(PlantParams(stribeck=args.stribeck), PlantState(args.initial_angle, 0.0)),
-        Actuator(limits),
-        Encoder(EncoderParams(seed=args.seed)),
-        wheel_params(args),
+    plant = SbwPlant(
+        PlantParams(stribeck=args.stribeck, end_stop=None if args.no_end_stops else EndStop()),
+        PlantState(args.initial_angle, 0.0),
     )
+    params = wheel_params(args)
+    travel = params.limits
+    if travel is not None and travel.angle_limit_rad >= plant.end_stop_rad:
+        raise ValueError(
+            f"--angle-limit {travel.angle_limit_rad} rad must be short of the end stop at {plant.end_stop_rad:.3f} rad"
+        )
+    return WheelCore(plant, Actuator(limits), Encoder(EncoderParams(seed=args.seed)), params)
 
 
 def wheel_params(args: argparse.Namespace) -> WheelParams:
     """The wheel's settings from its flags; an unset limit keeps WheelParams' default."""
     limits = {"max_command_age_s": args.max_command_age, "remembered_samples": args.remembered_samples}
     return WheelParams(
-        watchdog_timeout_s=args.watchdog_timeout, **{name: value for name, value in limits.items() if value is not None}
+        watchdog_timeout_s=args.watchdog_timeout,
+        recovery_hysteresis_s=args.recovery_hysteresis,
+        limits=None if args.no_travel_limits else TravelLimits(args.angle_limit, args.angle_rate_limit),
+        loss_of_control=None if args.no_loss_of_control else LossOfControlParams(),
+        **{name: value for name, value in limits.items() if value is not None},
     )
 
 
 def run(args: argparse.Namespace, stop: threading.Event) -> int:
-    request_realtime("wheel", args.rt_priority)
     core = build_core(args)
+    request_realtime("wheel", args.rt_priority)
     keys = Keys(args.vehicle)
     with node_io("wheel", ZenohSettings.from_args(args), keys) as io:
-        state_pub = control_publisher(io.session, keys.wheel_state)
-        _sub, torque_in = subscribe_latest(io.session, keys.torque_command)
+        state_pub = ProtectedPublisher(io.session, keys.wheel_state)
+        e2e = E2EParams(max_age_s=args.e2e_max_age)
+        _sub, torque_in = subscribe_protected(io.session, keys.torque_command, TorqueCommand, e2e)
+        _arm_sub, arm_in = subscribe_latest(io.session, keys.arm, torque_in.event)
         rate = RateKeeper(1.0 / args.rate, spin_s=args.spin)
         delays = RollingStats()
         status = Cadence(0.1)
         t_rate, ticks_at = time.monotonic(), 0
         measured_rate = 0.0
         while not stop.is_set():
-            lateness = rate.wait(wake=torque_in.event)
+            lateness = rate.wait(wake=torque_in.event, until_ns=core.watchdog_deadline_ns())
             now = time.monotonic_ns()
             torque_in.event.clear()  # before take(): a command arriving now sets it again
-            command = io.decode(TorqueCommand, torque_in.take())
+            command = torque_in.take()
             if command is not None:
                 core.on_command(command, now)
-            if lateness is None:
-                continue  # woken by a command; the tick's deadline is still ahead
-            state_pub.put(core.sample(now).encode())
-            rate.done()
+            arm = io.decode(ArmCommand, arm_in.take())
+            if arm is not None and core.arm(now, arm.operator):
+                torque_in.reset()  # the torque stream starts over too (e.g. a controller whose clock restarted)
             core.check_watchdog(now)
+            core.supervise(now)
+            if lateness is None:
+                continue  # woken by a command, a re-arm or the watchdog; the tick's deadline is still ahead
+            state_pub.put(core.sample(now))
+            rate.done()
             for _, delay in core.take_new_delays():
                 delays.add(delay)
             if status.due():
@@ -93,14 +117,15 @@ def run(args: argparse.Namespace, stop: threading.Event) -> int:
                         "max_command_age_ms": core.params.max_command_age_s * 1e3,
                         "remembered_samples": core.params.remembered_samples,
                         "watchdog_timeout_ms": core.params.watchdog_timeout_s * 1e3,
+                        "safe_state_latency_ms": core.last_safe_state_latency_s * 1e3,
                     },
                     {
                         **vars(core.counters),
                         "ticks": rate.ticks,
                         "deadline_misses": rate.misses,
                         "skipped_deadlines": rate.skipped,
-                        "torque_received": torque_in.received,
-                        "torque_overwritten": torque_in.overwritten,
+                        **torque_in.counters("torque"),
                     },
+                    detail=core.reason,
                 )
     return 0

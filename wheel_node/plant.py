@@ -13,6 +13,24 @@ Parameters (thesis chapter 2, simulation section; defaults reproduce it)
           tau_a  = 5 sin(0.05 t)                                  Nm   (tire torque)
 Initial   th(0) = 0.1 rad, th'(0) = 0
 
+End stops (not in the thesis; off by default, so every thesis result is unchanged;
+the live wheel node turns them on): a real rack travels only so far. With
+``PlantParams(end_stop=EndStop())`` a stiff, damped contact acts beyond
++/- th_s = x_s / i_rc:
+
+    tau_stop = -max(0,  k i_rc^2 (th - th_s) + d i_rc^2 th')    for th >  th_s
+    tau_stop = +max(0,  k i_rc^2 (-th_s - th) - d i_rc^2 th')   for th < -th_s
+
+added to the left side's balance (it only pushes, never pulls the rack into the
+stop). x_s = 71.9 mm is half the 143.8 mm rack stroke of a production
+rack-and-pinion EPS gear (Toyota repair-manual specification: rack stroke
+143.8 mm, 3.34 turns lock to lock); with the thesis's i_rc = 8 mm/rad that is
+th_s = 8.99 rad = 1.43 turns per side (real cars: about 1.5). k = 2e7 N/m and
+d = 2e5 N s/m at the rack (a steel rack on an elastomer stop ring: 0.25 mm of
+compression at 5 kN, the rack force of 40 Nm at the pinion) give 1280 Nm/rad
+and 12.8 Nm s/rad at the pinion: a 15 Hz contact mode, damping ratio 0.48 on
+J = 0.14 kg m^2, resolved by the 0.25 ms RK4 sub-steps.
+
 The Stribeck term as written, exp(-(th'/0.1)^2), is even in velocity: it pushes
 the same way whichever way the pinion turns (+1 Nm at standstill), so it acts
 as a bias torque, not as friction. ``stribeck="signed"`` multiplies it by
@@ -30,6 +48,22 @@ StribeckForm = Literal["as_written", "signed"]
 
 
 @dataclass(frozen=True, slots=True)
+class EndStop:
+    """Rack end stops at +/- ``rack_travel_m``: a Kelvin-Voigt contact that only pushes (SI units, at the rack)."""
+
+    rack_travel_m: float = 0.0719  # x_s: half of a 143.8 mm rack stroke
+    stiffness_n_m: float = 2.0e7  # k
+    damping_ns_m: float = 2.0e5  # d
+
+    def __post_init__(self) -> None:
+        for name in ("rack_travel_m", "stiffness_n_m"):
+            if not getattr(self, name) > 0.0:
+                raise ValueError(f"end stop: {name} must be positive")
+        if not self.damping_ns_m >= 0.0:
+            raise ValueError("end stop: damping_ns_m must be >= 0")
+
+
+@dataclass(frozen=True, slots=True)
 class PlantParams:
     """Physical parameters and disturbances of eq. ``dyn`` (SI units)."""
 
@@ -44,6 +78,7 @@ class PlantParams:
     rack_force_omega_rad_s: float = 0.03
     aligning_torque_nm: float = 5.0  # tau_a amplitude
     aligning_torque_omega_rad_s: float = 0.05
+    end_stop: EndStop | None = None  # None: the thesis's plant, no travel limit
 
     def __post_init__(self) -> None:
         if self.inertia_kgm2 <= 0.0:
@@ -72,6 +107,14 @@ class SbwPlant:
         self._inv_j = 1.0 / p.inertia_kgm2
         self._signed = p.stribeck == "signed"
         self._damping = p.damping_nms
+        stop = p.end_stop
+        if stop is not None:  # the contact at the pinion: th_s = x_s / i_rc, k i_rc^2, d i_rc^2
+            self.end_stop_rad = stop.rack_travel_m / p.rack_ratio_m
+            self._stop_k = stop.stiffness_n_m * p.rack_ratio_m**2
+            self._stop_d = stop.damping_ns_m * p.rack_ratio_m**2
+            self.step = self._step_with_end_stop  # type: ignore[method-assign]
+        else:
+            self.end_stop_rad = math.inf
         self.reset()
 
     def reset(self) -> None:
@@ -98,10 +141,19 @@ class SbwPlant:
             p.aligning_torque_nm * math.sin(p.aligning_torque_omega_rad_s * t)
         )
 
-    def acceleration(self, t: float, velocity: float, torque: float) -> float:
-        """th'' from eq. ``dyn``."""
+    def end_stop_torque(self, angle: float, velocity: float) -> float:
+        """tau_stop in Nm (0 inside the travel, or without end stops)."""
+        limit = self.end_stop_rad
+        if angle > limit:
+            return -max(0.0, self._stop_k * (angle - limit) + self._stop_d * velocity)
+        if angle < -limit:
+            return max(0.0, self._stop_k * (-limit - angle) - self._stop_d * velocity)
+        return 0.0
+
+    def acceleration(self, t: float, velocity: float, torque: float, angle: float = 0.0) -> float:
+        """th'' from eq. ``dyn`` (plus the end stop's torque at ``angle``, if the plant has end stops)."""
         load = self.params.damping_nms * velocity + self.friction(velocity) + self.disturbance(t)
-        return (torque - load) * self._inv_j
+        return (torque + self.end_stop_torque(angle, velocity) - load) * self._inv_j
 
     def step(self, t: float, torque: float, dt: float) -> None:
         """Advance the state from t to t + dt with tau held constant (classical RK4).
@@ -123,6 +175,25 @@ class SbwPlant:
         a3 = net(w3, u2)
         w4 = w + dt * a3
         a4 = net(w4, u3)
+        self.angle = th + dt / 6.0 * (w + 2.0 * w2 + 2.0 * w3 + w4)
+        self.velocity = w + dt / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+
+    def _step_with_end_stop(self, t: float, torque: float, dt: float) -> None:
+        """``step`` with the end stops: the same RK4, the stop's torque evaluated at each stage's angle."""
+        th, w = self.angle, self.velocity
+        net, stop = self._net_acceleration, self.end_stop_torque
+        h2 = 0.5 * dt
+        inv_j = self._inv_j
+        u1 = (torque - self.disturbance(t)) * inv_j
+        u2 = (torque - self.disturbance(t + h2)) * inv_j
+        u3 = (torque - self.disturbance(t + dt)) * inv_j
+        a1 = net(w, u1) + stop(th, w) * inv_j
+        th2, w2 = th + h2 * w, w + h2 * a1
+        a2 = net(w2, u2) + stop(th2, w2) * inv_j
+        th3, w3 = th + h2 * w2, w + h2 * a2
+        a3 = net(w3, u2) + stop(th3, w3) * inv_j
+        th4, w4 = th + dt * w3, w + dt * a3
+        a4 = net(w4, u3) + stop(th4, w4) * inv_j
         self.angle = th + dt / 6.0 * (w + 2.0 * w2 + 2.0 * w3 + w4)
         self.velocity = w + dt / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
 

@@ -25,19 +25,34 @@ for the delay range a run is meant to cover.
 Watchdog. Engaged, if no command is applied for ``watchdog_timeout_s`` the
 wheel goes to "fault": the actuator's safe state, an active short circuit of
 the motor, i.e. a pure damping torque -c th' (no commanded torque). The next
-valid command re-engages the loop.
+valid command re-engages the loop (or, with ``recovery_hysteresis_s`` > 0,
+valid commands arriving without a watchdog gap for that long). The adapter asks
+``watchdog_deadline_ns`` when to check, so the safe state follows the last
+applied command by the timeout plus the loop's wake-up latency, not plus a tick.
+
+Limits (``wheel_node.limiter``). Engaged, every commanded torque passes the
+travel and rate governor before the actuator, whatever the controller asks.
+
+Loss of control (``wheel_node.supervision``). Engaged, a tracking error, an
+overspeed or a saturated torque held beyond its threshold for its time puts the
+wheel in "tripped": the same safe state, latched. Commands are refused
+(``rejected_tripped``) until an operator's re-arm (``arm``), which leaves the
+wheel in "fault", to re-engage on the next valid command. ``reason`` says why
+the wheel is not engaged; nothing changes state without a counter.
 """
 
 from __future__ import annotations
 
 import math
 from collections import OrderedDict
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from foundation.messages import TorqueCommand, WatchdogState, WheelState
 from wheel_node.actuator import Actuator
+from wheel_node.limiter import TravelLimiter, TravelLimits
 from wheel_node.plant import SbwPlant
 from wheel_node.sensor import Encoder
+from wheel_node.supervision import LossOfControlMonitor, LossOfControlParams
 
 NS = 1_000_000_000
 
@@ -49,6 +64,9 @@ class WheelParams:
     max_command_age_s: float = 0.2  # a command answering an older sample is refused (the loop delay it allows)
     safe_damping_nms: float = 5.0  # active short circuit: tau = -c th'
     remembered_samples: int = 512  # samples a command may answer: cover max_command_age_s at the sample rate
+    recovery_hysteresis_s: float = 0.0  # in fault, valid commands for this long before re-engaging (0: the first)
+    limits: TravelLimits | None = field(default_factory=TravelLimits)  # None: no software limits
+    loss_of_control: LossOfControlParams | None = field(default_factory=LossOfControlParams)  # None: not watched
 
     def __post_init__(self) -> None:
         for name in ("max_substep_s", "watchdog_timeout_s", "max_command_age_s", "safe_damping_nms"):
@@ -58,6 +76,8 @@ class WheelParams:
             raise ValueError(f"wheel: remembered_samples must be an integer, got {self.remembered_samples!r}")
         if self.remembered_samples < 1:
             raise ValueError(f"wheel: remembered_samples must be >= 1, got {self.remembered_samples}")
+        if not 0.0 <= self.recovery_hysteresis_s < math.inf:
+            raise ValueError(f"wheel: recovery_hysteresis_s must be >= 0 and finite, got {self.recovery_hysteresis_s}")
 
 
 DEFAULT_WHEEL_PARAMS = WheelParams()
@@ -86,7 +106,17 @@ class WheelCounters:
     rejected_unknown_sample: int = 0
     rejected_out_of_order: int = 0
     rejected_too_old: int = 0
+    rejected_tripped: int = 0  # valid commands refused while tripped (latched until a re-arm)
+    rejected_recovering: int = 0  # valid commands inside the recovery hysteresis
     watchdog_trips: int = 0
+    recoveries: int = 0  # fault -> engaged
+    loss_of_control_trips: int = 0
+    trips_tracking_error: int = 0
+    trips_overspeed: int = 0
+    trips_saturation: int = 0
+    arms: int = 0  # re-arms received while not engaged (a trip is cleared)
+    arms_ignored: int = 0  # re-arms received while engaged: nothing to re-arm
+    limited_substeps: int = 0  # plant sub-steps in which the travel/rate governor changed the command
 
     @property
     def rejected(self) -> int:
@@ -117,7 +147,15 @@ class WheelCore:
         self.params = params or WheelParams()
         self.counters = WheelCounters()
         self.state: WatchdogState = "waiting"
+        self.reason = "waiting for the first valid command"  # why not engaged ("" when engaged)
         self.command = AppliedCommand()
+        self.limiter = TravelLimiter(self.params.limits) if self.params.limits is not None else None
+        loc = self.params.loss_of_control
+        self.monitor = LossOfControlMonitor(loc) if loc is not None else None
+        self.last_safe_state_latency_s = 0.0  # last applied command -> watchdog fault, on this clock
+        self._recovering_since_ns: int | None = None  # first valid command of a recovery from fault
+        self._last_valid_ns: int | None = None
+        self._supervised_ns: int | None = None
         self.plant_time_s = 0.0
         self._seq = 0
         self._samples: OrderedDict[int, tuple[int, float]] = OrderedDict()  # seq -> (stamp ns, true angle)
@@ -139,8 +177,20 @@ class WheelCore:
         if age_s > self.params.max_command_age_s:
             self.counters.rejected_too_old += 1
             return "too_old"
+        if self.state == "tripped":
+            self.counters.rejected_tripped += 1
+            return "tripped"
+        if self.state == "fault" and not self._recovered(now_ns):
+            self.counters.rejected_recovering += 1
+            return "recovering"
         self.advance(now_ns)
-        self.state = "engaged"
+        if self.state == "fault":
+            self.counters.recoveries += 1
+        if self.state != "engaged":  # loss-of-control timing starts afresh at each engagement
+            if self.monitor is not None:
+                self.monitor.reset()
+            self._supervised_ns = now_ns
+        self.state, self.reason = "engaged", ""
         self.command = AppliedCommand(
             command.torque_nm,
             command.sample_seq,
@@ -153,11 +203,61 @@ class WheelCore:
         self.new_delays.append((command.sample_seq, age_s))
         return None
 
+    def _recovered(self, now_ns: int) -> bool:
+        """In fault: have valid commands kept coming (no watchdog gap) for the recovery hysteresis?"""
+        hysteresis = self.params.recovery_hysteresis_s
+        if hysteresis <= 0.0:
+            return True
+        last = self._last_valid_ns
+        if self._recovering_since_ns is None or last is None or (now_ns - last) / NS > self.params.watchdog_timeout_s:
+            self._recovering_since_ns = now_ns
+        self._last_valid_ns = now_ns
+        return (now_ns - self._recovering_since_ns) / NS >= hysteresis
+
     def check_watchdog(self, now_ns: int) -> None:
         if self.state == "engaged" and (now_ns - self.command.applied_ns) / NS > self.params.watchdog_timeout_s:
             self.advance(now_ns)
             self.state = "fault"
+            self.last_safe_state_latency_s = (now_ns - self.command.applied_ns) / NS
+            self.reason = f"watchdog: no valid command for {self.last_safe_state_latency_s * 1e3:.1f} ms"
+            self._recovering_since_ns = None
             self.counters.watchdog_trips += 1
+
+    def watchdog_deadline_ns(self) -> int | None:
+        """When the watchdog trips if no valid command arrives before (None unless engaged)."""
+        if self.state != "engaged":
+            return None
+        return self.command.applied_ns + round(self.params.watchdog_timeout_s * NS) + 1
+
+    def supervise(self, now_ns: int) -> None:
+        """Loss-of-control detection over the time since the last call (engaged only): trip if it holds."""
+        last, self._supervised_ns = self._supervised_ns, now_ns
+        if self.state != "engaged" or self.monitor is None or last is None or now_ns <= last:
+            return
+        limit = self.actuator.limits.torque_limit_nm
+        saturated = limit is not None and abs(self.command.torque_nm) > limit
+        error, velocity = self.command.tracking_error_rad, self.plant.velocity
+        trip = self.monitor.update((now_ns - last) / NS, error, velocity, saturated)
+        if trip is not None:
+            self.advance(now_ns)
+            self.state = "tripped"
+            self.reason = f"tripped: {self.monitor.describe(trip, error, velocity)}; re-arm to resume"
+            self.counters.loss_of_control_trips += 1
+            setattr(self.counters, f"trips_{trip}", getattr(self.counters, f"trips_{trip}") + 1)
+
+    def arm(self, now_ns: int, operator: str = "") -> bool:
+        """An operator's re-arm. Not engaged, it counts (``arms``) and a tripped wheel goes to fault (safe),
+        to re-engage on the next valid command; engaged, there is nothing to re-arm (``arms_ignored``)."""
+        if self.state == "engaged":
+            self.counters.arms_ignored += 1
+            return False
+        self.counters.arms += 1
+        if self.state == "tripped":
+            self.advance(now_ns)
+            self.state = "fault"
+            self.reason = f"re-armed{f' by {operator}' if operator else ''}: waiting for a valid command"
+            self._recovering_since_ns = None
+        return True
 
     # -- outputs ---------------------------------------------------------------------------------------------
 
@@ -194,10 +294,14 @@ class WheelCore:
             return
         remaining = (now_ns - last) / NS
         max_step = self.params.max_substep_s
+        limiter = self.limiter
         while remaining > 1e-12:
             h = min(max_step, remaining)
-            if self.state == "fault":
+            if self.state != "engaged":  # fault or tripped: the active short circuit
                 command = -self.params.safe_damping_nms * self.plant.velocity
+            elif limiter is not None:
+                command = limiter.apply(self.command.torque_nm, self.plant.angle, self.plant.velocity)
+                self.counters.limited_substeps += limiter.active
             else:
                 command = self.command.torque_nm
             torque = self.actuator.apply(command, h)

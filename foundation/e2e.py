@@ -1,0 +1,231 @@
+"""End-to-end protection of the control messages, in the style of AUTOSAR E2E profile 4.
+
+Sender side (``protect``): the message's JSON object gets two more members,
+``e2e_id`` (the data ID of the key it is published on, ``data_id(key)``) and,
+last, ``crc``: the CRC-32 of every byte before ``,"crc":``. The counter is the
+message's own ``seq`` (63 bits, strictly increasing per publisher, never wraps)
+and the freshness stamp its ``stamp_ns`` (the sender's monotonic clock). It is
+still one JSON object on the wire, readable by any Zenoh client.
+
+Receiver side (``E2EReceiver``, one per subscribed key) classifies every
+payload into exactly one class, checked in this order:
+
+  corrupt         not a protected message of the expected schema: too long, not
+                  JSON, no CRC trailer, CRC mismatch, or a field that fails
+                  validation
+  wrong_id        intact, but its data ID is not this key's (published on, or
+                  copied from, another key or vehicle)
+  repeated        counter equal to the last accepted one (a duplicate or replay)
+  wrong_sequence  counter behind the last accepted one (reordered, replayed), or
+                  more than ``max_delta_counter`` ahead
+  stale           counter ahead, but it took more than ``max_age_s`` longer to
+                  arrive (on the receiver's clock) than the fastest message of
+                  the stream: a delayed or held-back message
+  lost_some       fresh, counter 2..``max_delta_counter`` ahead: messages were lost
+                  before it (AUTOSAR's OKSOMELOST); not delivered, but the
+                  receiver resynchronises on it so the next one is ok
+  ok              fresh, counter exactly one ahead: the only class delivered
+
+Freshness needs no clock synchronisation: the receiver keeps the smallest
+transit offset (its clock minus the sender's stamp) of the accepted messages,
+allowed to creep up by ``drift_allowance`` s/s for clock-rate differences, and
+judges each message against it (a faster one is always fresh, and lowers it).
+
+A sender that restarts (counter back to 1) or jumps far ahead is a new
+sequence: its messages are ``wrong_sequence`` until the stream it replaces has
+delivered nothing for ``handover_s`` and the new one has sent
+``resync_messages`` consecutive fresh messages; then it is taken over (counted
+in ``resyncs``; that message is ok). While the old stream lives, a second
+sequence on the key (a replay, a stray publisher) never takes over. A sender
+whose clock restarted (another machine rebooted) is stale forever: the
+operator's re-arm resets the receiver (``reset``).
+
+Deviations from profile 4, chosen for JSON and Python: the CRC is IEEE 802.3's
+CRC-32 (``zlib.crc32``, C speed) rather than profile 4's CRC-32P4 (polynomial
+0xF4ACFB13; both detect every burst error up to 32 bits); there is no length
+field (the CRC covers every byte and the JSON object must end right after it);
+the data ID is the CRC-32 of the key expression; the counter is 63 bits.
+E2E protects against faults (corruption, loss, repetition, delay,
+misrouting), not against an attacker, who can compute a CRC too: that is what
+authentication and access control are for.
+"""
+
+from __future__ import annotations
+
+import zlib
+from dataclasses import dataclass, field
+from typing import Generic, Literal, TypeVar
+
+from foundation.messages import MAX_PAYLOAD_BYTES, Message, MessageError, dump_json
+
+M = TypeVar("M", bound=Message)
+NS = 1_000_000_000
+
+E2EClass = Literal["ok", "repeated", "wrong_sequence", "lost_some", "stale", "corrupt", "wrong_id"]
+E2E_CLASSES: tuple[E2EClass, ...] = ("ok", "repeated", "wrong_sequence", "lost_some", "stale", "corrupt", "wrong_id")
+
+_TRAILER = b',"crc":'
+_MAX_CRC_DIGITS = 10  # 2**32 - 1 has 10 digits
+
+
+class E2EError(MessageError):
+    """A payload refused by the E2E check; ``kind`` is its class (corrupt or wrong_id)."""
+
+    def __init__(self, kind: E2EClass, reason: str) -> None:
+        super().__init__(reason)
+        self.kind: E2EClass = kind
+
+
+def data_id(key: str) -> int:
+    """The 32-bit data ID of a key expression (its CRC-32): distinct per key and per vehicle."""
+    return zlib.crc32(key.encode())
+
+
+def protect(message: Message, data_id: int) -> bytes:
+    """The wire form of a control message: its JSON object + ``e2e_id`` + ``crc`` (over all bytes before it)."""
+    body = message.to_body()
+    body["e2e_id"] = data_id
+    head = dump_json(body)[:-1]  # without the closing brace
+    return b'%s,"crc":%d}' % (head, zlib.crc32(head))
+
+
+def unprotect(cls: type[M], payload: bytes | bytearray, data_id: int) -> M:
+    """The message of an intact payload carrying ``data_id``; E2EError (corrupt, wrong_id) otherwise."""
+    schema = cls.SCHEMA
+    if len(payload) > MAX_PAYLOAD_BYTES:
+        raise E2EError("corrupt", f"{schema}: payload of {len(payload)} bytes exceeds {MAX_PAYLOAD_BYTES}")
+    at = payload.rfind(_TRAILER)
+    digits = payload[at + len(_TRAILER) : -1] if at >= 0 else b""
+    if not (payload[-1:] == b"}" and 0 < len(digits) <= _MAX_CRC_DIGITS and digits.isdigit()):
+        raise E2EError("corrupt", f"{schema}: no E2E CRC trailer")
+    if int(digits) != zlib.crc32(payload[:at]):
+        raise E2EError("corrupt", f"{schema}: CRC mismatch")
+    try:
+        body = cls.parse(payload)
+    except MessageError as exc:  # intact bytes, yet not JSON: a sender that protected garbage
+        raise E2EError("corrupt", str(exc)) from None
+    body.pop("crc", None)
+    received_id = body.pop("e2e_id", None)
+    if type(received_id) is not int or received_id != data_id:
+        raise E2EError("wrong_id", f"{schema}: data ID {received_id!r}, expected {data_id}")
+    try:
+        return cls.from_body(body)
+    except MessageError as exc:
+        raise E2EError("corrupt", str(exc)) from None
+
+
+@dataclass(frozen=True, slots=True)
+class E2EParams:
+    """Receiver configuration (one per key)."""
+
+    max_delta_counter: int = 500  # a counter up to this far ahead is lost_some (0.5 s at 1 kHz), beyond: wrong
+    max_age_s: float = 0.2  # stale beyond this much longer in transit than the fastest message
+    handover_s: float = 0.1  # silence of the accepted stream before a new sequence may take over
+    resync_messages: int = 3  # consecutive fresh messages of a new sequence before it takes over
+    drift_allowance: float = 1e-3  # s/s: how fast the freshness reference may creep up (clock rates)
+
+    def __post_init__(self) -> None:
+        if self.max_delta_counter < 1 or self.resync_messages < 1:
+            raise ValueError("e2e: max_delta_counter and resync_messages must be at least 1")
+        for name in ("max_age_s", "handover_s", "drift_allowance"):
+            if not getattr(self, name) >= 0.0:
+                raise ValueError(f"e2e: {name} must be >= 0")
+
+
+@dataclass
+class E2ECounts:
+    """Messages per class, plus how often a new sequence took over and resets by re-arm."""
+
+    by_class: dict[str, int] = field(default_factory=lambda: dict.fromkeys(E2E_CLASSES, 0))
+    resyncs: int = 0
+    resets: int = 0
+
+    def as_counters(self, stream: str) -> dict[str, int]:
+        """Status counters ``e2e.<stream>.<class>``, ``e2e.<stream>.resyncs``, ``e2e.<stream>.resets``."""
+        out = {f"e2e.{stream}.{kind}": n for kind, n in self.by_class.items()}
+        out[f"e2e.{stream}.resyncs"] = self.resyncs
+        out[f"e2e.{stream}.resets"] = self.resets
+        return out
+
+
+class E2EReceiver(Generic[M]):
+    """Classifies every payload received on one key; only ``ok`` messages come back. No clock: ``now_ns`` in."""
+
+    def __init__(self, cls: type[M], key: str, params: E2EParams | None = None) -> None:
+        self.cls = cls
+        self.key = key
+        self.data_id = data_id(key)
+        self.params = params or E2EParams()
+        self.counts = E2ECounts()
+        self.last_reason = ""  # why the newest refused payload was refused
+        self.reset(count=False)
+
+    def reset(self, count: bool = True) -> None:
+        """Forget the stream (an operator's re-arm): the next intact message is accepted as the first."""
+        self._counter: int | None = None  # counter of the last accepted message
+        self._accepted_ns = 0  # receiver time of the last accepted message
+        self._offset_ns = 0  # freshness reference: smallest transit offset (receiver clock - stamp)
+        self._offset_at_ns = 0  # when the reference was last updated
+        self._candidate: int | None = None  # newest counter of a would-be new sequence
+        self._candidate_run = 0
+        if count:
+            self.counts.resets += 1
+
+    def receive(self, payload: bytes | bytearray, now_ns: int) -> tuple[E2EClass, M | None]:
+        """The class of one payload, and its message if (and only if) ok."""
+        try:
+            message = unprotect(self.cls, payload, self.data_id)
+        except E2EError as exc:
+            return self._refuse(exc.kind, str(exc)), None
+        kind = self._classify(message, now_ns)
+        if kind != "ok":
+            return self._refuse(kind, f"{self.cls.SCHEMA} seq {message.seq}: {kind}"), None
+        self.counts.by_class["ok"] += 1
+        return "ok", message
+
+    def _refuse(self, kind: E2EClass, reason: str) -> E2EClass:
+        self.counts.by_class[kind] += 1
+        self.last_reason = reason
+        return kind
+
+    def _classify(self, message: M, now_ns: int) -> E2EClass:
+        p = self.params
+        offset = now_ns - message.stamp_ns
+        if self._counter is None:  # the first message of the stream sets the references
+            self._accept(message.seq, offset, now_ns)
+            return "ok"
+        fresh = offset - self._reference(now_ns) <= p.max_age_s * NS  # faster than the reference is fresh
+        delta = message.seq - self._counter
+        if delta == 0:
+            return "repeated"
+        if 1 <= delta <= p.max_delta_counter:
+            if not fresh:
+                return "stale"
+            self._accept(message.seq, offset, now_ns)
+            return "ok" if delta == 1 else "lost_some"
+        return self._new_sequence(message.seq, offset, fresh, now_ns)
+
+    def _new_sequence(self, counter: int, offset: int, fresh: bool, now_ns: int) -> E2EClass:
+        """A counter behind or far ahead: wrong_sequence, unless a new sequence takes over a silent stream."""
+        p = self.params
+        previous = self._candidate
+        follows = previous is not None and 1 <= counter - previous <= p.max_delta_counter
+        self._candidate_run = (self._candidate_run + 1 if follows else 1) if fresh else 0
+        self._candidate = counter
+        silent = now_ns - self._accepted_ns >= p.handover_s * NS
+        if self._candidate_run >= p.resync_messages and silent:
+            self.counts.resyncs += 1
+            self._accept(counter, offset, now_ns)
+            return "ok"
+        return "wrong_sequence"
+
+    def _reference(self, now_ns: int) -> int:
+        return self._offset_ns + round(self.params.drift_allowance * max(now_ns - self._offset_at_ns, 0))
+
+    def _accept(self, counter: int, offset: int, now_ns: int) -> None:
+        first = self._counter is None
+        self._offset_ns = offset if first else min(self._reference(now_ns), offset)
+        self._offset_at_ns = now_ns
+        self._counter = counter
+        self._accepted_ns = now_ns
+        self._candidate, self._candidate_run = None, 0
