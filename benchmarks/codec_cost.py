@@ -2,11 +2,15 @@
 
 Per 1 kHz loop, the critical path encodes and decodes one WheelState and one
 TorqueCommand (the wheel encodes the state, the controller decodes it and
-encodes the torque, the wheel decodes the torque). This measures that with the
-project's validating JSON codec and, side by side in the same run, a plain
-``struct`` packing of the same fields (no validation) as the fastest
-reasonable alternative, and prints the share of the 1 ms budget and the ratio.
-Best of ``--repeats`` timings of ``--number`` round trips each.
+encodes the torque, the wheel decodes the torque). This measures that with
+what the nodes run, the validating JSON codec behind the E2E protection
+(``foundation.e2e``: data ID and CRC-32 on the sender; CRC, data ID, counter
+and freshness checked by an ``E2EReceiver`` on the receiver), and, side by
+side in the same run, the plain JSON codec without E2E and a plain ``struct``
+packing of the same fields (no validation) as the fastest reasonable
+alternative. It prints each one's share of the 1 ms budget; the target (under
+10 %) applies to the E2E-protected codec. Best of ``--repeats`` timings of
+``--number`` round trips each.
 """
 
 from __future__ import annotations
@@ -16,10 +20,13 @@ import json
 import struct
 import sys
 import timeit
+from dataclasses import replace
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from foundation.e2e import E2EReceiver, data_id, protect
+from foundation.keys import Keys
 from foundation.messages import TorqueCommand, WheelState
 
 BUDGET_S = 1e-3
@@ -56,9 +63,38 @@ STATE_FMT = struct.Struct("<qqddddddqdddB")
 TORQUE_FMT = struct.Struct("<qqdqqddddd?dd")
 
 
+KEYS = Keys("bench")
+STATE_ID, TORQUE_ID = data_id(KEYS.wheel_state), data_id(KEYS.torque_command)
+
+
 def json_round_trip() -> None:
     WheelState.decode(STATE.encode())
     TorqueCommand.decode(TORQUE.encode())
+
+
+class E2ERoundTrip:
+    """protect + E2EReceiver.receive of one state and one command, with fresh counters each call (all ok)."""
+
+    def __init__(self) -> None:
+        self.states = E2EReceiver(WheelState, KEYS.wheel_state)
+        self.torques = E2EReceiver(TorqueCommand, KEYS.torque_command)
+        self.k = 0
+
+    def __call__(self) -> None:
+        self.k += 1
+        k = self.k
+        state = replace(STATE, seq=k, stamp_ns=k * 1_000_000)
+        torque = replace(TORQUE, seq=k, stamp_ns=k * 1_000_000)
+        _, a = self.states.receive(protect(state, STATE_ID), k * 1_000_000 + 500_000)
+        _, b = self.torques.receive(protect(torque, TORQUE_ID), k * 1_000_000 + 500_000)
+        if a is None or b is None:
+            raise AssertionError("the E2E round trip refused a valid message")
+
+
+def build_only() -> None:
+    """The message construction E2ERoundTrip does besides the codec (subtracted from its time)."""
+    replace(STATE, seq=1, stamp_ns=1)
+    replace(TORQUE, seq=1, stamp_ns=1)
 
 
 def struct_round_trip() -> None:
@@ -110,34 +146,46 @@ def main() -> int:
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     t_json = best(json_round_trip, args.number, args.repeats)
+    t_e2e = max(best(E2ERoundTrip(), args.number, args.repeats) - best(build_only, args.number, args.repeats), 0.0)
     t_struct = best(struct_round_trip, args.number, args.repeats)
-    share = t_json / BUDGET_S
+    share = t_e2e / BUDGET_S
     result = {
+        "e2e_json_round_trip_us": t_e2e * 1e6,
         "json_round_trip_us": t_json * 1e6,
         "struct_round_trip_us": t_struct * 1e6,
-        "json_share_of_1ms_budget": share,
-        "ratio_json_over_struct": t_json / t_struct,
+        "e2e_share_of_1ms_budget": share,
+        "json_share_of_1ms_budget": t_json / BUDGET_S,
+        "e2e_over_plain_json": t_e2e / t_json,
+        "ratio_e2e_over_struct": t_e2e / t_struct,
         "wire_bytes": {
+            "wheel_state_e2e": len(protect(STATE, STATE_ID)),
+            "torque_command_e2e": len(protect(TORQUE, TORQUE_ID)),
             "wheel_state_json": len(STATE.encode()),
             "torque_command_json": len(TORQUE.encode()),
             "wheel_state_struct": STATE_FMT.size,
             "torque_command_struct": TORQUE_FMT.size,
         },
-        "json_below_10pct": share < 0.10,
+        "e2e_below_10pct": share < 0.10,
     }
     if args.json:
         print(json.dumps(result))
     else:
+        wire = result["wire_bytes"]
         print("per loop (encode + decode of one WheelState and one TorqueCommand):")
         print(
-            f"  validating JSON  {t_json * 1e6:7.1f} us = {100 * share:.1f} % of the 1 ms budget "
-            f"({result['wire_bytes']['wheel_state_json']} + {result['wire_bytes']['torque_command_json']} bytes)"
+            f"  E2E-protected JSON {t_e2e * 1e6:7.1f} us = {100 * share:.1f} % of the 1 ms budget "
+            f"({wire['wheel_state_e2e']} + {wire['torque_command_e2e']} bytes; CRC, data ID, counter, freshness)"
         )
         print(
-            f"  plain struct     {t_struct * 1e6:7.1f} us ({STATE_FMT.size} + {TORQUE_FMT.size} bytes, no validation)"
+            f"  plain JSON         {t_json * 1e6:7.1f} us = {100 * t_json / BUDGET_S:.1f} % "
+            f"({wire['wheel_state_json']} + {wire['torque_command_json']} bytes): E2E costs "
+            f"{result['e2e_over_plain_json']:.2f}x"
         )
         print(
-            f"  ratio JSON/struct {result['ratio_json_over_struct']:.1f}x; JSON below 10 % of the budget: "
+            f"  plain struct       {t_struct * 1e6:7.1f} us ({STATE_FMT.size} + {TORQUE_FMT.size} bytes, no validation)"
+        )
+        print(
+            f"  ratio E2E/struct {result['ratio_e2e_over_struct']:.1f}x; E2E JSON below 10 % of the budget: "
             f"{'yes, JSON stays' if share < 0.10 else 'NO: switch codec'}"
         )
     return 0 if share < 0.10 else 1

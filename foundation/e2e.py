@@ -15,16 +15,19 @@ payload into exactly one class, checked in this order:
                   validation
   wrong_id        intact, but its data ID is not this key's (published on, or
                   copied from, another key or vehicle)
-  repeated        counter equal to the last accepted one (a duplicate or replay)
-  wrong_sequence  counter behind the last accepted one (reordered, replayed), or
-                  more than ``max_delta_counter`` ahead
-  stale           counter ahead, but it took more than ``max_age_s`` longer to
-                  arrive (on the receiver's clock) than the fastest message of
-                  the stream: a delayed or held-back message
+  stale           it took more than ``max_age_s`` longer to arrive (on the
+                  receiver's clock) than the fastest message of the stream: a
+                  delayed, held-back or replayed old message, whatever its counter
+  repeated        fresh, counter equal to the last accepted one (a duplicate)
+  wrong_sequence  fresh, counter behind the last accepted one (reordered), or more
+                  than ``max_delta_counter`` ahead
   lost_some       fresh, counter 2..``max_delta_counter`` ahead: messages were lost
                   before it (AUTOSAR's OKSOMELOST); not delivered, but the
                   receiver resynchronises on it so the next one is ok
   ok              fresh, counter exactly one ahead: the only class delivered
+
+Freshness is judged before the counter (AUTOSAR's profile 4 has no freshness
+check of its own): an old message is stale even when its counter is also wrong.
 
 Freshness needs no clock synchronisation: the receiver keeps the smallest
 transit offset (its clock minus the sender's stamp) of the accepted messages,
@@ -194,23 +197,22 @@ class E2EReceiver(Generic[M]):
         if self._counter is None:  # the first message of the stream sets the references
             self._accept(message.seq, offset, now_ns)
             return "ok"
-        fresh = offset - self._reference(now_ns) <= p.max_age_s * NS  # faster than the reference is fresh
+        if offset - self._reference(now_ns) > p.max_age_s * NS:  # faster than the reference is fresh
+            return "stale"
         delta = message.seq - self._counter
         if delta == 0:
             return "repeated"
         if 1 <= delta <= p.max_delta_counter:
-            if not fresh:
-                return "stale"
             self._accept(message.seq, offset, now_ns)
             return "ok" if delta == 1 else "lost_some"
-        return self._new_sequence(message.seq, offset, fresh, now_ns)
+        return self._new_sequence(message.seq, offset, now_ns)
 
-    def _new_sequence(self, counter: int, offset: int, fresh: bool, now_ns: int) -> E2EClass:
-        """A counter behind or far ahead: wrong_sequence, unless a new sequence takes over a silent stream."""
+    def _new_sequence(self, counter: int, offset: int, now_ns: int) -> E2EClass:
+        """A fresh counter behind or far ahead: wrong_sequence, unless a new sequence takes over a silent stream."""
         p = self.params
         previous = self._candidate
         follows = previous is not None and 1 <= counter - previous <= p.max_delta_counter
-        self._candidate_run = (self._candidate_run + 1 if follows else 1) if fresh else 0
+        self._candidate_run = self._candidate_run + 1 if follows else 1
         self._candidate = counter
         silent = now_ns - self._accepted_ns >= p.handover_s * NS
         if self._candidate_run >= p.resync_messages and silent:

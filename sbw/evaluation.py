@@ -6,6 +6,10 @@ minus the reference the controller used for k) and its loop delay (sample ->
 actuation on the wheel's clock); each applied command counts once. No clock
 alignment between nodes is needed.
 
+``safe_state_transitions`` finds, in the same stream, each time the wheel left
+"engaged" for its safe state and how long after the last applied command that
+was, all on the wheel's clock.
+
 For sim-to-network parity, ``replay_inputs`` pairs each answered sample's
 plant time with the reference (angle, velocity, acceleration) carried by the
 torque command, and with the loop delay the wheel measured.
@@ -13,6 +17,7 @@ torque command, and with the loop delay the wheel measured.
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
@@ -97,6 +102,32 @@ def live_run(states: Sequence[WheelState]) -> LiveRun:
         loop_delay_s=np.array([r[2] for r in ordered]),
         applied_torque_nm=np.array([s.applied_torque_nm for s in states]),
     )
+
+
+@dataclass(frozen=True)
+class SafeStateTransition:
+    """The wheel leaving "engaged": its last applied command and first safe-state sample (wheel clock, ns)."""
+
+    applied_ns: int  # when the last command in force was applied: its sample's stamp + its loop delay
+    safe_stamp_ns: int  # stamp of the first sample in the safe state
+    state: str  # "fault" (watchdog) or "tripped" (loss of control)
+
+    @property
+    def latency_s(self) -> float:
+        """Last applied command -> first sample reporting the safe state (includes up to one tick)."""
+        return (self.safe_stamp_ns - self.applied_ns) / 1e9
+
+
+def safe_state_transitions(states: Sequence[WheelState]) -> list[SafeStateTransition]:
+    """Every engaged -> fault/tripped transition of a wheel-state stream (sorted by seq, gaps allowed)."""
+    ordered = sorted(states, key=lambda s: s.seq)
+    stamps = {s.seq: s.stamp_ns for s in ordered}
+    out = []
+    for prev, cur in itertools.pairwise(ordered):
+        if prev.watchdog == "engaged" and cur.watchdog in ("fault", "tripped") and prev.applied_sample_seq in stamps:
+            applied = stamps[prev.applied_sample_seq] + round(prev.loop_delay_s * 1e9)
+            out.append(SafeStateTransition(applied, cur.stamp_ns, cur.watchdog))
+    return out
 
 
 def replay_inputs(states: Sequence[WheelState], commands: Iterable[TorqueCommand]) -> ReplayInputs:

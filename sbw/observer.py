@@ -94,6 +94,16 @@ class Observer:
                 continue
         return None
 
+    def recent_states(self, count: int) -> list[WheelState]:
+        """The newest ``count`` wheel samples received (decoded now; damaged ones left out)."""
+        out = []
+        for payload in self._states[-count:]:
+            try:
+                out.append(unprotect(WheelState, payload, self._state_id))
+            except MessageError:
+                continue
+        return out
+
     def status(self, node: str) -> NodeStatus | None:
         with self._lock:
             payload = self._status.get(node)

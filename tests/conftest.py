@@ -114,13 +114,16 @@ class Cluster:
 
     # -- processes ---------------------------------------------------------------------------------------
 
-    def spawn(self, name: str, command: Sequence[str], where: str = "", prefix: Sequence[str] = ()) -> object:
-        """``python -m sbw <command>`` (after ``prefix``, e.g. ``ip netns exec NS``), logs to <log_dir>/<name>-<n>.*"""
+    def spawn(
+        self, name: str, command: Sequence[str], where: str = "", module: str = "sbw", prefix: Sequence[str] = ()
+    ) -> object:
+        """``[prefix] python -m <module> <command>`` (``sbw`` by default; a prefix such as ``ip netns exec NS``
+        execs into python, so the pid stays the node's), stdout and stderr to <log_dir>/<name>-<n>.out/.err."""
         from sbw.launcher import Child
 
         self._starts += 1
         stem = self.log_dir / f"{name}-{self._starts}"
-        argv = [*prefix, sys.executable, "-m", "sbw", *command]
+        argv = [*prefix, sys.executable, "-m", module, *command]
         with open(f"{stem}.out", "wb") as out, open(f"{stem}.err", "wb") as err:
             process = subprocess.Popen(
                 argv, stdout=out, stderr=err, stdin=subprocess.DEVNULL, env=child_env(), cwd=REPO
@@ -132,7 +135,8 @@ class Cluster:
         return child
 
     def node_command(self, name: str, topology: str = "p2p", extra: Sequence[str] = (), settings=None) -> list[str]:
-        """``settings`` (ZenohSettings) replaces the topology's, e.g. a secured node's config file."""
+        """``sbw <name>`` for this cluster; ``settings`` (ZenohSettings) replaces the topology's, e.g. a secured
+        node's config file."""
         from sbw.launcher import node_settings
 
         per_node = {
@@ -171,8 +175,10 @@ class Cluster:
             parts.append(f"--- {path.name} (exit {child.process.poll()}) ---\n{text[-tail:]}")
         return "\n".join(parts)
 
-    def assert_running(self) -> None:
-        dead = [c for c in self.children.values() if c.process.poll() is not None]  # type: ignore[attr-defined]
+    def assert_running(self, names: Sequence[str] | None = None) -> None:
+        """Every child (or those ``names``) still running; fails with the logs otherwise."""
+        children = self.children.values() if names is None else [self.children[n] for n in names]
+        dead = [c for c in children if c.process.poll() is not None]  # type: ignore[attr-defined]
         assert not dead, f"node(s) exited: {[c.name for c in dead]}\n{self.logs()}"  # type: ignore[attr-defined]
 
     # -- zenoh sessions ---------------------------------------------------------------------------------

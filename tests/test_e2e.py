@@ -127,6 +127,7 @@ def test_each_class():
     assert receive(receiver, 10) == "ok"  # the first message sets the references
     assert receive(receiver, 10) == "repeated"
     assert receive(receiver, 9) == "wrong_sequence"  # reordered: behind the last accepted
+    assert receive(receiver, 5, at_ms=5 + 0.3 + 300) == "stale"  # old: stale first, whatever its counter
     assert receive(receiver, 11) == "ok"
     assert receive(receiver, 14) == "lost_some"  # 12 and 13 lost: not delivered, but resynchronised
     assert receive(receiver, 15) == "ok"
@@ -145,12 +146,12 @@ def test_each_class():
         "repeated": 1,
         "wrong_sequence": 2,
         "lost_some": 3,
-        "stale": 2,
+        "stale": 3,
         "corrupt": 1,
         "wrong_id": 1,
     }
     assert set(counts) == set(E2E_CLASSES)
-    assert receiver.counts.as_counters("torque")["e2e.torque.stale"] == 2
+    assert receiver.counts.as_counters("torque")["e2e.torque.stale"] == 3
 
 
 def test_freshness_follows_the_fastest_transit_and_tolerates_clock_drift():
@@ -206,7 +207,7 @@ def test_replayed_old_messages_are_refused_even_after_the_stream_stops():
         assert receiver.receive(payload, T0 + s * MS + DELAY)[0] == "ok"
     now = T0 + 2 * 10**9  # 1.8 s after the stream stopped, the recording is replayed in order
     kinds = {receiver.receive(p, now + k * MS)[0] for k, p in enumerate(recorded)}
-    assert kinds == {"wrong_sequence", "repeated"} or kinds == {"wrong_sequence"}
+    assert kinds == {"stale"}  # their stamps are 1.8 s behind the stream's transit
     assert receiver.counts.by_class["ok"] == 200 and receiver.counts.resyncs == 0
 
 

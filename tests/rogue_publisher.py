@@ -1,0 +1,209 @@
+"""A hostile participant on a vehicle's three control keys (fault tests, flood benchmark).
+
+    python -m tests.rogue_publisher --vehicle V -e ENDPOINT [-e ...] rogue --per-key N --seconds S
+    python -m tests.rogue_publisher --vehicle V -e ENDPOINT [-e ...] flood --rate HZ --seconds S
+
+It subscribes to the hand-wheel command, wheel state and torque command keys
+to capture the real traffic, then publishes on the same keys:
+
+rogue  N messages per key in ten kinds, each with a known E2E class at the receiver:
+         flip, truncate, garbage, unprotected, invalid (a field beyond its bound
+         behind a correct CRC)                               -> corrupt
+         foreign (another vehicle's data ID)                 -> wrong_id
+         replay (a real message from about 1 s before)       -> stale
+         delayed (the newest real message stamped 1 s back)  -> stale
+         reorder (two real messages of 20 ms ago, the newer
+                  first)                                     -> wrong_sequence
+         copy (the newest real message, at once)             -> repeated, or wrong_sequence
+                                                                if the next real one came first
+       lossless (CongestionControl.BLOCK), so every one reaches the subscribers.
+flood  copies of the newest real message of each key at HZ per key, as control
+       traffic (DROP, real-time priority, express): the heaviest valid-looking
+       load, each one fully checked by its receiver.
+
+At the end it prints one JSON object: what it sent, per key and kind.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import random
+import sys
+import threading
+import time
+import zlib
+from collections import deque
+
+import zenoh
+
+from foundation.e2e import data_id, protect, unprotect
+from foundation.keys import Keys
+from foundation.messages import HandwheelCommand, Message, MessageError, TorqueCommand, WheelState
+from foundation.zenoh_io import control_publisher, open_session
+from foundation.zenoh_settings import ZenohSettings
+
+STREAMS = {"handwheel_command": HandwheelCommand, "wheel_state": WheelState, "torque_command": TorqueCommand}
+KINDS = ("flip", "truncate", "garbage", "unprotected", "invalid", "foreign", "replay", "reorder", "copy", "delayed")
+EXPECTED = {
+    "flip": "corrupt",
+    "truncate": "corrupt",
+    "garbage": "corrupt",
+    "unprotected": "corrupt",
+    "invalid": "corrupt",
+    "foreign": "wrong_id",
+    "replay": "stale",
+    "delayed": "stale",
+    "reorder": "wrong_sequence",
+    "copy": "repeated|wrong_sequence",
+}
+HISTORY = 3000
+FIELD_BEYOND = {"handwheel_command": "angle_rad", "wheel_state": "measured_angle_rad", "torque_command": "torque_nm"}
+
+
+class Capture:
+    """The newest real payloads of one key (raw bytes and decoded), from a subscriber callback."""
+
+    def __init__(self, name: str, cls: type[Message], key: str) -> None:
+        self.name, self.cls, self.key, self.id = name, cls, key, data_id(key)
+        self.recent: deque[tuple[bytes, Message]] = deque(maxlen=HISTORY)
+        self.lock = threading.Lock()
+
+    def __call__(self, sample: zenoh.Sample) -> None:
+        payload = sample.payload.to_bytes()
+        try:
+            message = unprotect(self.cls, payload, self.id)
+        except MessageError:
+            return  # our own rogue traffic, or anyone else's
+        with self.lock:
+            if not self.recent or message.seq > self.recent[-1][1].seq:
+                self.recent.append((payload, message))
+
+    def newest(self, back: int = 0) -> tuple[bytes, Message]:
+        with self.lock:
+            return self.recent[-1 - min(back, len(self.recent) - 1)]
+
+
+def forged(capture: Capture, kind: str, rng: random.Random, foreign_id: int) -> list[bytes]:
+    """The payload(s) of one rogue message of ``kind`` (two for a reorder)."""
+    payload, message = capture.newest()
+    if kind == "flip":
+        at = rng.randrange(len(payload))
+        return [payload[:at] + bytes([payload[at] ^ (1 << rng.randrange(8))]) + payload[at + 1 :]]
+    if kind == "truncate":
+        return [payload[: rng.randrange(len(payload))]]
+    if kind == "garbage":
+        return [os.urandom(rng.randrange(1, 300))]
+    if kind == "unprotected":
+        return [message.encode()]
+    if kind == "invalid":
+        body = message.to_body()
+        body[FIELD_BEYOND[capture.name]] = 1.0e9
+        body["e2e_id"] = capture.id
+        head = json.dumps(body, separators=(",", ":")).encode()[:-1]
+        return [head + b',"crc":%d}' % zlib.crc32(head)]
+    if kind == "foreign":
+        return [protect(message, foreign_id)]
+    if kind == "replay":
+        return [capture.newest(1000)[0]]
+    if kind == "reorder":
+        return [capture.newest(20)[0], capture.newest(21)[0]]
+    if kind == "copy":
+        return [payload]
+    if kind == "delayed":
+        body = message.to_body()
+        body.update(stamp_ns=max(message.stamp_ns - 1_000_000_000, 0))
+        late = capture.cls.from_body(body)
+        return [protect(late, capture.id)]
+    raise ValueError(kind)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--vehicle", required=True)
+    parser.add_argument("-e", "--connect", action="append", default=[])
+    parser.add_argument("mode", choices=("rogue", "flood"))
+    parser.add_argument("--per-key", type=int, default=10_000, help="rogue: messages per key")
+    parser.add_argument("--rate", type=float, default=10_000.0, help="flood: messages per second per key")
+    parser.add_argument("--seconds", type=float, default=4.0, help="how long to send")
+    parser.add_argument("--seed", type=int, default=1)
+    args = parser.parse_args(argv)
+    keys = Keys(args.vehicle)
+    foreign_id = data_id(Keys(f"{args.vehicle}x").torque_command)
+    settings = ZenohSettings(mode="peer", connect=tuple(args.connect), no_multicast_scouting=True)
+    session = open_session(settings, "rogue")
+    sent: dict[str, dict[str, int]] = {name: {} for name in STREAMS}
+    try:
+        captures = {}
+        entities: list[object] = []
+        for name, cls in STREAMS.items():
+            capture = Capture(name, cls, getattr(keys, name))
+            captures[name] = capture
+            entities.append(session.declare_subscriber(capture.key, capture))
+        deadline = time.monotonic() + 30.0
+        while any(len(c.recent) < 1100 for c in captures.values()):  # enough history for replays
+            if time.monotonic() > deadline:
+                have = {name: len(c.recent) for name, c in captures.items()}
+                print(json.dumps({"error": f"not enough real traffic to capture in 30 s: {have}"}), flush=True)
+                return 1
+            time.sleep(0.05)
+        if args.mode == "rogue":
+            pubs = {
+                name: session.declare_publisher(
+                    c.key, encoding=zenoh.Encoding.APPLICATION_JSON, congestion_control=zenoh.CongestionControl.BLOCK
+                )
+                for name, c in captures.items()
+            }
+            rogue(captures, pubs, sent, args.per_key, args.seconds, random.Random(args.seed), foreign_id)
+        else:
+            pubs = {name: control_publisher(session, c.key) for name, c in captures.items()}
+            flood(captures, pubs, sent, args.rate, args.seconds)
+        for pub in pubs.values():
+            pub.undeclare()
+        for entity in entities:
+            entity.undeclare()  # type: ignore[attr-defined]
+    finally:
+        session.close()
+    print(json.dumps({"sent": sent, "expected": EXPECTED}), flush=True)
+    return 0
+
+
+def rogue(captures, pubs, sent, per_key: int, seconds: float, rng: random.Random, foreign_id: int) -> None:
+    """``per_key`` messages per key, the kinds in turn, spread evenly over ``seconds``."""
+    plan = [KINDS[i % len(KINDS)] for i in range(per_key)]
+    rng.shuffle(plan)
+    start = time.monotonic()
+    for i, kind in enumerate(plan):
+        for name, capture in captures.items():
+            for payload in forged(capture, kind, rng, foreign_id):
+                pubs[name].put(payload)
+            sent[name][kind] = sent[name].get(kind, 0) + 1
+        lag = start + seconds * (i + 1) / len(plan) - time.monotonic()
+        if lag > 0:
+            time.sleep(lag)
+
+
+def flood(captures, pubs, sent, rate_hz: float, seconds: float) -> None:
+    """Copies of the newest real message of each key, ``rate_hz`` per key, in 1 ms bursts."""
+    per_ms = rate_hz / 1000.0
+    start = time.monotonic()
+    due = 0.0
+    ms = 0
+    while time.monotonic() - start < seconds:
+        ms += 1
+        due += per_ms
+        burst = int(due)
+        due -= burst
+        for name, capture in captures.items():
+            payload = capture.newest()[0]
+            for _ in range(burst):
+                pubs[name].put(payload)
+            sent[name]["copy"] = sent[name].get("copy", 0) + burst
+        lag = start + ms / 1000.0 - time.monotonic()
+        if lag > 0:
+            time.sleep(lag)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
