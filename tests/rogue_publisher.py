@@ -21,7 +21,13 @@ flood  copies of the newest real message of each key at HZ per key, as control
        traffic (DROP, real-time priority, express): the heaviest valid-looking
        load, each one fully checked by its receiver.
 
-At the end it prints one JSON object: what it sent, per key and kind.
+At the end it prints one JSON object: what it sent per key and kind, and per key
+how many messages it expects in each set of classes ("expected"). A reordered or
+copied message is meant to be fresh; if the rogue itself fell behind the real
+stream (its capture is older than 0.15 s when sent, same host, same clock), it
+may arrive stale, and over 0.25 s old it will: such messages are expected as
+"stale|wrong_sequence|repeated" or "stale", so the receivers' counts can be
+checked exactly even on a loaded machine.
 """
 
 from __future__ import annotations
@@ -58,6 +64,7 @@ EXPECTED = {
     "reorder": "wrong_sequence",
     "copy": "repeated|wrong_sequence",
 }
+FRESH_S, STALE_S = 0.15, 0.25  # a capture younger than this when sent arrives fresh; older, stale (max age 0.2 s)
 HISTORY = 3000
 FIELD_BEYOND = {"handwheel_command": "angle_rad", "wheel_state": "measured_angle_rad", "torque_command": "torque_nm"}
 
@@ -85,6 +92,18 @@ class Capture:
             return self.recent[-1 - min(back, len(self.recent) - 1)]
 
 
+def expectation(kind: str, source: Message) -> str:
+    """The classes a message of ``kind`` made from the real ``source`` may land in, given its age now."""
+    if kind not in ("reorder", "copy"):
+        return EXPECTED[kind]
+    age_s = (time.monotonic_ns() - source.stamp_ns) / 1e9  # the real sender is on this host: one clock
+    if age_s > STALE_S:
+        return "stale"
+    if age_s > FRESH_S:
+        return f"stale|{EXPECTED[kind]}" if kind == "reorder" else "stale|repeated|wrong_sequence"
+    return EXPECTED[kind]
+
+
 def forged(capture: Capture, kind: str, rng: random.Random, foreign_id: int) -> list[bytes]:
     """The payload(s) of one rogue message of ``kind`` (two for a reorder)."""
     payload, message = capture.newest()
@@ -108,7 +127,7 @@ def forged(capture: Capture, kind: str, rng: random.Random, foreign_id: int) -> 
     if kind == "replay":
         return [capture.newest(1000)[0]]
     if kind == "reorder":
-        return [capture.newest(20)[0], capture.newest(21)[0]]
+        return [capture.newest(20)[0], capture.newest(21)[0]]  # the newer first
     if kind == "copy":
         return [payload]
     if kind == "delayed":
@@ -134,13 +153,14 @@ def main(argv: list[str] | None = None) -> int:
     settings = ZenohSettings(mode="peer", connect=tuple(args.connect), no_multicast_scouting=True)
     session = open_session(settings, "rogue")
     sent: dict[str, dict[str, int]] = {name: {} for name in STREAMS}
+    expected: dict[str, dict[str, int]] = {name: {} for name in STREAMS}
     try:
         captures = {}
         entities: list[object] = []
         for name, cls in STREAMS.items():
             capture = Capture(name, cls, getattr(keys, name))
             captures[name] = capture
-            entities.append(session.declare_subscriber(capture.key, capture))
+            entities.append(session.declare_subscriber(capture.key, capture, allowed_origin=zenoh.Locality.REMOTE))
         deadline = time.monotonic() + 30.0
         while any(len(c.recent) < 1100 for c in captures.values()):  # enough history for replays
             if time.monotonic() > deadline:
@@ -151,11 +171,14 @@ def main(argv: list[str] | None = None) -> int:
         if args.mode == "rogue":
             pubs = {
                 name: session.declare_publisher(
-                    c.key, encoding=zenoh.Encoding.APPLICATION_JSON, congestion_control=zenoh.CongestionControl.BLOCK
+                    c.key,
+                    encoding=zenoh.Encoding.APPLICATION_JSON,
+                    congestion_control=zenoh.CongestionControl.BLOCK,
+                    allowed_destination=zenoh.Locality.REMOTE,
                 )
                 for name, c in captures.items()
             }
-            rogue(captures, pubs, sent, args.per_key, args.seconds, random.Random(args.seed), foreign_id)
+            rogue(captures, pubs, sent, expected, args.per_key, args.seconds, random.Random(args.seed), foreign_id)
         else:
             pubs = {name: control_publisher(session, c.key) for name, c in captures.items()}
             flood(captures, pubs, sent, args.rate, args.seconds)
@@ -165,23 +188,29 @@ def main(argv: list[str] | None = None) -> int:
             entity.undeclare()  # type: ignore[attr-defined]
     finally:
         session.close()
-    print(json.dumps({"sent": sent, "expected": EXPECTED}), flush=True)
+    print(json.dumps({"sent": sent, "expected": expected}), flush=True)
     return 0
 
 
-def rogue(captures, pubs, sent, per_key: int, seconds: float, rng: random.Random, foreign_id: int) -> None:
+def rogue(captures, pubs, sent, expected, per_key: int, seconds: float, rng: random.Random, foreign_id: int) -> None:
     """``per_key`` messages per key, the kinds in turn, spread evenly over ``seconds``."""
     plan = [KINDS[i % len(KINDS)] for i in range(per_key)]
     rng.shuffle(plan)
     start = time.monotonic()
     for i, kind in enumerate(plan):
         for name, capture in captures.items():
-            for payload in forged(capture, kind, rng, foreign_id):
+            payloads = forged(capture, kind, rng, foreign_id)
+            source = capture.newest(21 if kind == "reorder" else 0)[1]
+            classes = expectation(kind, source)
+            for payload in payloads:
                 pubs[name].put(payload)
+                expected[name][classes] = expected[name].get(classes, 0) + 1
             sent[name][kind] = sent[name].get(kind, 0) + 1
         lag = start + seconds * (i + 1) / len(plan) - time.monotonic()
         if lag > 0:
             time.sleep(lag)
+        if (i + 1) % 2000 == 0:
+            print(f"[rogue] {i + 1} of {len(plan)} per key sent", file=sys.stderr, flush=True)
 
 
 def flood(captures, pubs, sent, rate_hz: float, seconds: float) -> None:

@@ -43,6 +43,7 @@ from foundation.messages import (
     WheelState,
     _field_specs,
 )
+from tests.test_messages import VOCABULARY as MESSAGE_VOCABULARY
 from tests.test_messages import schema_errors
 
 CASES = 10_000
@@ -72,38 +73,8 @@ json_values = st.recursive(
     lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=8), inner, max_size=4),
     max_leaves=6,
 )
-# values a mutation puts into a field: one draw each (a recursive draw per mutation costs ~1 ms a case)
-VOCABULARY = st.sampled_from(
-    [
-        None,
-        True,
-        False,
-        0,
-        -1,
-        2**63,
-        -(2**63) - 1,
-        10**400,
-        0.5,
-        -1e-300,
-        1e308,
-        math.inf,
-        -math.inf,
-        math.nan,
-        "",
-        "engaged",
-        "tripped",
-        "sbw.TorqueCommand",
-        "\u00e9\u4e2d\ud83d\ude00",
-        "y" * 300,
-        [],
-        [1, 2],
-        {},
-        {"a": 1.0},
-        {"a": "b"},
-        {"a": {"b": None}},
-        {f"k{i}": 1.0 for i in range(70)},
-    ]
-)
+# values a mutation puts into a field, one draw each (a recursive draw per mutation costs ~1 ms a case)
+VOCABULARY = st.sampled_from([*MESSAGE_VOCABULARY, -math.inf, "tripped", -(2**63) - 1])
 
 
 def field_value(kind: Any, bounds: tuple[float, float] | None) -> st.SearchStrategy[Any]:

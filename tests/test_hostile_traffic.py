@@ -38,14 +38,17 @@ def counter(status, name: str) -> float:
     return status.counters.get(name, 0.0) if status is not None else 0.0
 
 
-def statuses(cluster, observer, newer_than: dict | None = None) -> dict:
-    """The newest status of each node (newer than ``newer_than``'s by a few, if given)."""
+def statuses(cluster, observer, after_ns: int = 0) -> dict:
+    """The newest status of each node stamped after ``after_ns`` (the nodes share this host's clock)."""
     out = {}
     for node in NODES:
-        seq = newer_than[node].seq + 2 if newer_than else 0
-        out[node] = cluster.wait_status(observer, node, lambda s, seq=seq: s.seq > seq, 5.0)
+        out[node] = cluster.wait_status(observer, node, lambda s: s.stamp_ns > after_ns, 5.0)
         assert out[node] is not None, f"no status from {node}\n{cluster.logs()}"
     return out
+
+
+def newest(statuses: dict) -> int:
+    return max(s.stamp_ns for s in statuses.values())
 
 
 def run_rogue(cluster, mode: str, *flags: str) -> dict:
@@ -58,6 +61,26 @@ def run_rogue(cluster, mode: str, *flags: str) -> dict:
     return json.loads(out.strip().splitlines()[-1])
 
 
+def attack(cluster, mode: str, *flags: str):
+    """Close the loop and run the rogue publisher in ``mode``. Returns the statuses around it, the rogue's report
+    and the samples. Statuses come in pairs ordered in time, so that a receiver's count can be compared with what
+    its sender sent: ``sent_before`` older than ``before`` (by more than a transit), ``sent_after`` newer than
+    ``after``; ``before`` and ``after`` bracket the rogue's whole run."""
+    observer = cluster.observer()
+    cluster.start_loop()
+    cluster.wait_engaged(observer)
+    time.sleep(0.5)
+    sent_before = statuses(cluster, observer)
+    before = statuses(cluster, observer, newest(sent_before) + 20_000_000)
+    observer.clear()
+    report = run_rogue(cluster, mode, *flags)
+    snap = observer.snapshot()
+    after = statuses(cluster, observer, time.monotonic_ns() + 150_000_000)  # the rogue's last messages are in
+    sent_after = statuses(cluster, observer, newest(after))
+    cluster.assert_running(NODES)
+    return {"before": before, "after": after, "sent_before": sent_before, "sent_after": sent_after}, report, snap
+
+
 def deltas(before: dict, after: dict, node: str, stream: str) -> dict[str, float]:
     return {
         c: counter(after[node], f"e2e.{stream}.{c}") - counter(before[node], f"e2e.{stream}.{c}") for c in E2E_CLASSES
@@ -67,29 +90,25 @@ def deltas(before: dict, after: dict, node: str, stream: str) -> dict[str, float
 @pytest.mark.zenoh
 @pytest.mark.slow
 def test_a_rogue_publisher_gets_nothing_accepted_and_every_message_counted_in_its_class(cluster):
-    observer = cluster.observer()
-    cluster.start_loop()
-    cluster.wait_engaged(observer)
-    time.sleep(0.5)
-    before = statuses(cluster, observer)
-    observer.clear()
-    report = run_rogue(cluster, "rogue", "--per-key", str(ROGUE_PER_KEY), "--seconds", "4")
-    snap = observer.snapshot()
-    after = statuses(cluster, observer, newer_than=statuses(cluster, observer))
-    cluster.assert_running(NODES)
+    windows, report, snap = attack(cluster, "rogue", "--per-key", str(ROGUE_PER_KEY), "--seconds", "4")
+    before, after = windows["before"], windows["after"]
     print()
     for key, (node, stream, sender, sent_counter) in STREAMS.items():
         sent = report["sent"][key]
         got = deltas(before, after, node, stream)
-        real = counter(after[sender], sent_counter) - counter(before[sender], sent_counter)
+        real = counter(windows["sent_after"][sender], sent_counter) - counter(
+            windows["sent_before"][sender], sent_counter
+        )
         print(f"{key}: rogue sent {sum(sent.values())} {sent}; {node}'s E2E classes meanwhile {got}; real {real:.0f}")
         assert sum(sent.values()) >= ROGUE_PER_KEY
-        corrupt = sum(sent[k] for k in ("flip", "truncate", "garbage", "unprotected", "invalid"))
-        assert got["corrupt"] == corrupt, (key, got)
-        assert got["wrong_id"] == sent["foreign"], (key, got)
-        assert got["stale"] == sent["replay"] + sent["delayed"], (key, got)
-        assert got["wrong_sequence"] + got["repeated"] == 2 * sent["reorder"] + sent["copy"], (key, got)
-        assert got["wrong_sequence"] >= 2 * sent["reorder"], (key, got)
+        expected = report["expected"][key]  # messages per set of classes they may land in
+        print(f"  expected per set of classes: {expected}")
+        refused = {c: n for c, n in got.items() if c not in ("ok", "lost_some")}
+        assert sum(refused.values()) == sum(expected.values()), (key, got, expected)  # every one, counted once
+        for kind, n in refused.items():  # each class within what the messages allowed for it can give
+            only = sum(m for classes, m in expected.items() if classes == kind)
+            maybe = sum(m for classes, m in expected.items() if kind in classes.split("|"))
+            assert only <= n <= maybe, f"{key}: {n:.0f} {kind}, expected {only}..{maybe}: {got}, {expected}"
         assert got["ok"] + got["lost_some"] <= real, f"{key}: more accepted than the real sender sent: {got}"
         assert got["ok"] > 0.9 * real, f"{key}: the real stream suffered: {got}, real {real}"
         assert counter(after[node], f"e2e.{stream}.decoder_faults") == 0
@@ -102,16 +121,8 @@ def test_a_rogue_publisher_gets_nothing_accepted_and_every_message_counted_in_it
 @pytest.mark.zenoh
 @pytest.mark.slow
 def test_a_flood_at_ten_times_the_loop_rate_is_refused_without_a_backlog(cluster):
-    observer = cluster.observer()
-    cluster.start_loop()
-    cluster.wait_engaged(observer)
-    time.sleep(0.5)
-    before = statuses(cluster, observer)
-    observer.clear()
-    report = run_rogue(cluster, "flood", "--rate", "10000", "--seconds", "4")
-    snap = observer.snapshot()
-    after = statuses(cluster, observer, newer_than=statuses(cluster, observer))
-    cluster.assert_running(NODES)
+    windows, report, snap = attack(cluster, "flood", "--rate", "10000", "--seconds", "4")
+    before, after = windows["before"], windows["after"]
     print()
     for key, (node, stream, _, _) in STREAMS.items():
         got = deltas(before, after, node, stream)
