@@ -146,6 +146,7 @@ class ProtectedLatest(Generic[M]):
     def __init__(self, receiver: E2EReceiver[M], event: threading.Event | None = None) -> None:
         self.receiver = receiver
         self.event = event if event is not None else threading.Event()
+        self.received = 0  # payloads, of every class
         self.overwritten = 0  # ok messages replaced by a newer one before the loop took them
         self.decoder_faults = 0
         self._message: M | None = None
@@ -155,6 +156,7 @@ class ProtectedLatest(Generic[M]):
         payload = sample.payload.to_bytes()
         now = time.monotonic_ns()
         with self._lock:
+            self.received += 1
             try:
                 _, message = self.receiver.receive(payload, now)
             except Exception:  # a bug in a check must not kill Zenoh's thread or pass the payload on

@@ -66,12 +66,12 @@ def rights(keys: Keys) -> dict[str, Rights]:
     return {
         "wheel": Rights(
             put=(k.wheel_state, k.status("wheel"), k.log("wheel")),
-            subscribe=(k.torque_command,),
+            subscribe=(k.torque_command, k.arm),
             tokens=(k.alive("wheel"),),
         ),
         "controller": Rights(
             put=(k.torque_command, k.status("controller"), k.log("controller")),
-            subscribe=(k.wheel_state, k.handwheel_command, k.controller_select),
+            subscribe=(k.wheel_state, k.handwheel_command, k.controller_select, k.arm),
             tokens=(k.alive("controller"),),
         ),
         "handwheel": Rights(
@@ -79,8 +79,8 @@ def rights(keys: Keys) -> dict[str, Rights]:
             subscribe=(k.handwheel_set,),
             tokens=(k.alive("handwheel"),),
         ),
-        "console": Rights(
-            put=(k.controller_select, k.handwheel_set, k.console_view, k.log("console")),
+        "console": Rights(  # the operator's station: also its re-arm (the console's button, ``sbw arm``)
+            put=(k.controller_select, k.handwheel_set, k.console_view, k.arm, k.log("console")),
             subscribe=(k.wheel_state, k.handwheel_command, k.all_status),
             tokens=(k.alive("console"),),
             watch=(k.all_alive,),

@@ -20,11 +20,8 @@ down, root only): safe state, then recovery when it comes back.
 
 from __future__ import annotations
 
-import os
-import shutil
 import signal
 import statistics
-import subprocess
 import time
 from dataclasses import dataclass
 
@@ -32,6 +29,7 @@ import pytest
 
 from foundation.zenoh_settings import LOOPBACK, ZenohSettings
 from sbw.evaluation import engaged, live_run, safe_state_transitions
+from tests.netns import Hosts, unavailable
 
 WATCHDOG_S = 0.05  # the wheel's default --watchdog-timeout
 TICK_S = 1e-3  # the wheel's 1 kHz period
@@ -264,49 +262,26 @@ def test_a_p2p_loop_resumes_within_5_s_of_a_peer_restarting(cluster):
 # --- a cut link -------------------------------------------------------------------------------------------------
 
 
-def _ip(*args: str) -> None:
-    subprocess.run(["ip", *args], check=True, capture_output=True, timeout=10)
-
-
 @pytest.fixture
-def cut_link():
-    """A network namespace holding one end of a veth pair (10.77.<n>.2), the other end here (10.77.<n>.1)."""
-    if os.geteuid() != 0:
-        pytest.skip("needs root for network namespaces (CI runs as root)")
-    if shutil.which("ip") is None:
-        pytest.skip("needs the ip command (iproute2)")
-    tag = f"sbs{os.getpid() % 100000}"
-    ns, outside, inside = f"{tag}ns", f"{tag}a", f"{tag}b"
-    subnet = 10 + os.getpid() % 200
-    try:
-        _ip("netns", "add", ns)
-    except subprocess.CalledProcessError as exc:
-        pytest.skip(f"cannot create a network namespace here: {exc.stderr.decode().strip()}")
-    try:
-        _ip("link", "add", outside, "type", "veth", "peer", "name", inside)
-        _ip("link", "set", inside, "netns", ns)
-        _ip("addr", "add", f"10.77.{subnet}.1/30", "dev", outside)
-        _ip("link", "set", outside, "up")
-        _ip("netns", "exec", ns, "ip", "addr", "add", f"10.77.{subnet}.2/30", "dev", inside)
-        _ip("netns", "exec", ns, "ip", "link", "set", inside, "up")
-        _ip("netns", "exec", ns, "ip", "link", "set", "lo", "up")
-        yield {"ns": ns, "link": outside, "here": f"10.77.{subnet}.1", "there": f"10.77.{subnet}.2"}
-    finally:
-        subprocess.run(["ip", "link", "del", outside], capture_output=True, timeout=10)
-        subprocess.run(["ip", "netns", "del", ns], capture_output=True, timeout=10)
+def controller_host():
+    """The controller's own network namespace on a bridge (``tests/netns.py``); its veth is the link to cut."""
+    why = unavailable()
+    if why:
+        pytest.skip(f"{why} (CI runs as root)")
+    with Hosts(("controller",)) as made:
+        yield made
+    assert not made.leftovers()
 
 
 @pytest.mark.zenoh
 @pytest.mark.netns
-def test_a_cut_link_puts_the_wheel_in_its_safe_state_and_the_loop_recovers(cut_link, cluster):
-    """The controller in its own namespace, reached over a veth pair; the link goes down for 1 s. (The
-    namespace is set up first, so it is torn down after the cluster has closed every session.)"""
-    here, there, ports = cut_link["here"], cut_link["there"], cluster.ports
-    wheel, ctrl, hand = (
-        f"tcp/{here}:{ports.of('wheel')}",
-        f"tcp/{there}:{ports.of('controller')}",
-        f"tcp/{here}:{ports.of('handwheel')}",
-    )
+def test_a_cut_link_puts_the_wheel_in_its_safe_state_and_the_loop_recovers(controller_host, cluster):
+    """The controller on a host of its own (a namespace on a bridge), the wheel and the hand-wheel here; the
+    controller's cable is cut for 1 s. (The host is made first, so it outlives the cluster's sessions.)"""
+    hosts, ports = controller_host, cluster.ports
+    here, there = hosts.host_address, hosts.address("controller")
+    wheel, hand = f"tcp/{here}:{ports.of('wheel')}", f"tcp/{here}:{ports.of('handwheel')}"
+    ctrl = f"tcp/{there}:{ports.of('controller')}"
     local = {n: f"tcp/{LOOPBACK}:{ports.of(n)}" for n in ("wheel", "handwheel")}
     settings = {
         "wheel": ZenohSettings("peer", connect=(ctrl,), listen=(wheel, local["wheel"]), no_multicast_scouting=True),
@@ -317,14 +292,14 @@ def test_a_cut_link_puts_the_wheel_in_its_safe_state_and_the_loop_recovers(cut_l
     }
     cluster.spawn("wheel", cluster.node_command("wheel", settings=settings["wheel"]))
     cluster.spawn("handwheel", cluster.node_command("handwheel", settings=settings["handwheel"]))
-    netns = ["ip", "netns", "exec", cut_link["ns"]]
-    cluster.spawn("controller", cluster.node_command("controller", settings=settings["controller"]), prefix=netns)
+    command = cluster.node_command("controller", settings=settings["controller"])
+    cluster.spawn("controller", command, prefix=hosts.exec_prefix("controller"))
     observer = cluster.observer()
     cluster.wait_engaged(observer)
     time.sleep(1.0)
     before = cluster.wait_status(observer, "wheel", lambda s: s.state == "engaged", 5.0)
     assert before is not None
-    _ip("link", "set", cut_link["link"], "down")
+    hosts.set_link("controller", up=False)
     try:
         tripped = cluster.wait_status(
             observer, "wheel", lambda s: counter(s, "watchdog_trips") > counter(before, "watchdog_trips"), 2.0
@@ -333,7 +308,7 @@ def test_a_cut_link_puts_the_wheel_in_its_safe_state_and_the_loop_recovers(cut_l
         time.sleep(1.0)
         assert cluster.wait_status(observer, "wheel", lambda s: s.seq > tripped.seq, 1.0).state == "fault"
     finally:
-        _ip("link", "set", cut_link["link"], "up")
+        hosts.set_link("controller", up=True)
     restored = time.monotonic()
     resumed = wait_resumed(cluster, observer, tripped, 15.0)
     assert resumed is not None, f"the loop did not recover 15 s after the link came back\n{cluster.logs()}"

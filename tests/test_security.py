@@ -25,6 +25,7 @@ from pathlib import Path
 import pytest
 import zenoh
 
+from foundation.e2e import data_id, protect, unprotect
 from foundation.keys import Keys
 from foundation.messages import ControllerSelection, HandwheelSetting, TorqueCommand, WheelState
 from foundation.zenoh_io import control_publisher, open_session
@@ -82,7 +83,7 @@ def test_only_the_right_role_may_put_on_each_key():
     assert policy["enabled"] is True and policy["default_permission"] == "deny"
     for attribute, role in CONTROL_KEYS.items():
         assert allowed(policy, getattr(keys, attribute), "put", "ingress") == {identity(keys, role)}
-    console_keys = (keys.controller_select, keys.handwheel_set)
+    console_keys = (keys.controller_select, keys.handwheel_set, keys.arm)
     for key in console_keys:
         assert allowed(policy, key, "put", "ingress") == {identity(keys, "console")}
     for role in ROLES:  # a node's status and token are its own; the observer writes nothing at all
@@ -237,7 +238,7 @@ def answer_every_sample(reader, writer, keys: Keys, seconds: float, torque_nm: f
             if not arrived.wait(0.05):
                 continue
             arrived.clear()
-            state = WheelState.decode(latest[0])
+            state = unprotect(WheelState, latest[0], data_id(keys.wheel_state))
             if state.seq == last_seq:
                 continue
             last_seq = state.seq
@@ -250,7 +251,7 @@ def answer_every_sample(reader, writer, keys: Keys, seconds: float, torque_nm: f
                 sample_stamp_ns=state.stamp_ns,
                 controller="stranger",
             )
-            pub.put(command.encode())
+            pub.put(protect(command, data_id(keys.torque_command)))  # E2E-intact: only the access control stops it
     finally:
         pub.undeclare()
         sub.undeclare()

@@ -124,6 +124,7 @@ def run(args: argparse.Namespace, stop: threading.Event) -> int:
                         "ticks": rate.ticks,
                         "deadline_misses": rate.misses,
                         "skipped_deadlines": rate.skipped,
+                        "torque_received": torque_in.received,
                         **torque_in.counters("torque"),
                     },
                     detail=core.reason,
