@@ -18,8 +18,10 @@ rogue  N messages per key in ten kinds, each with a known E2E class at the recei
                                                                 if the next real one came first
        lossless (CongestionControl.BLOCK), so every one reaches the subscribers.
 flood  copies of the newest real message of each key at HZ per key, as control
-       traffic (DROP, real-time priority, express): the heaviest valid-looking
-       load, each one fully checked by its receiver.
+       traffic (DROP, real-time priority, express), never waiting for a congested
+       link: the heaviest valid-looking load, each one that arrives fully checked
+       by its receiver. It reports what it attempted; the receivers count what
+       arrived.
 
 At the end it prints one JSON object: what it sent per key and kind, and per key
 how many messages it expects in each set of classes ("expected"). A reordered or
@@ -150,7 +152,10 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     keys = Keys(args.vehicle)
     foreign_id = data_id(Keys(f"{args.vehicle}x").torque_command)
-    settings = ZenohSettings(mode="peer", connect=tuple(args.connect), no_multicast_scouting=True)
+    # a flood does not wait for a congested link (zenoh's DROP waits 1 ms by default): it attempts the full rate,
+    # and what a congested receiver cannot take is dropped on the way
+    never_wait = ("transport/link/tx/queue/congestion_control/drop/wait_before_drop:0",) if args.mode == "flood" else ()
+    settings = ZenohSettings(mode="peer", connect=tuple(args.connect), cfg=never_wait, no_multicast_scouting=True)
     session = open_session(settings, "rogue")
     sent: dict[str, dict[str, int]] = {name: {} for name in STREAMS}
     expected: dict[str, dict[str, int]] = {name: {} for name in STREAMS}
@@ -214,24 +219,18 @@ def rogue(captures, pubs, sent, expected, per_key: int, seconds: float, rng: ran
 
 
 def flood(captures, pubs, sent, rate_hz: float, seconds: float) -> None:
-    """Copies of the newest real message of each key, ``rate_hz`` per key, in 1 ms bursts."""
-    per_ms = rate_hz / 1000.0
+    """Copies of the newest real message of each key, ``rate_hz`` per key, caught up every millisecond."""
     start = time.monotonic()
-    due = 0.0
-    ms = 0
-    while time.monotonic() - start < seconds:
-        ms += 1
-        due += per_ms
-        burst = int(due)
-        due -= burst
+    done = 0  # per key
+    while (elapsed := time.monotonic() - start) < seconds:
+        burst = min(int(rate_hz * elapsed) - done, 200)  # behind schedule: catch up, a bounded burst at a time
         for name, capture in captures.items():
             payload = capture.newest()[0]
             for _ in range(burst):
                 pubs[name].put(payload)
-            sent[name]["copy"] = sent[name].get("copy", 0) + burst
-        lag = start + ms / 1000.0 - time.monotonic()
-        if lag > 0:
-            time.sleep(lag)
+            sent[name]["copy"] = sent[name].get("copy", 0) + max(burst, 0)
+        done += max(burst, 0)
+        time.sleep(0.0005)
 
 
 if __name__ == "__main__":

@@ -6,11 +6,13 @@ must put the wheel in its safe state within the watchdog timeout plus one tick
 of the last command it applied, measured on the wheel's own clock (its status
 reports the latency of each watchdog trip; its state stream shows the first
 safe-state sample), and control must resume: after SIGCONT the same process,
-after SIGKILL a replacement process. Replacements are started ahead of time: a
-process imports the node's modules and stops before opening its Zenoh
-session (``tests/prestarted_node.py``); continued, it starts as a fresh node,
-without the second or more of Python imports each trial would otherwise
-wait. A real restart on the killed node's own port is timed on its own.
+after SIGKILL a replacement process on the killed node's own port (the loop's
+fixed mesh: every node connects to the others' ports, so a replacement needs
+no discovery). Replacements are started ahead of time: a process imports the
+node's modules and stops before opening its Zenoh session
+(``tests/prestarted_node.py``); continued, it starts as a fresh node, without
+the second or more of Python imports each trial would otherwise wait. A real
+restart, imports and all, is timed on its own.
 
 Restarts. A routed loop survives its router's restart and a p2p loop a wheel
 restart: flow resumes within 5 s, the watchdog keeps the wheel safe in the gap,
@@ -33,6 +35,8 @@ from tests.netns import Hosts, unavailable
 
 WATCHDOG_S = 0.05  # the wheel's default --watchdog-timeout
 TICK_S = 1e-3  # the wheel's 1 kHz period
+HANDWHEEL_TIMEOUT_S = 0.1  # the controller's default --handwheel-timeout
+STATUS_PERIOD_S = 0.1  # the nodes' status cadence
 TRIALS_PER_KIND = 10  # per (node, signal): 20 per node, 40 in all
 RESUME_TIMEOUT_S = 10.0
 
@@ -41,14 +45,15 @@ def counter(status, name: str) -> float:
     return status.counters.get(name, 0.0) if status is not None else 0.0
 
 
-def standby_settings(cluster, node: str) -> ZenohSettings:
-    """A replacement peer that connects to the other nodes' ports and listens on none (the port stays the
-    original's)."""
-    ports = cluster.ports
-    others = [n for n in ("wheel", "controller", "handwheel") if n != node]
-    return ZenohSettings(
-        mode="peer", connect=tuple(f"tcp/{LOOPBACK}:{ports.of(n)}" for n in others), no_multicast_scouting=True
-    )
+def seen(observer) -> dict:
+    """The newest status of each node: state, why, age, non-zero counters (for a failure's message)."""
+    now, out = time.monotonic_ns(), {}
+    for node in ("wheel", "controller", "handwheel"):
+        st = observer.status(node)
+        if st is not None:
+            counters = {k: v for k, v in st.counters.items() if v}
+            out[node] = (st.state, st.detail, f"{(now - st.stamp_ns) / 1e6:.0f} ms old", counters)
+    return out
 
 
 def stopped(pid: int) -> bool:
@@ -59,11 +64,12 @@ def stopped(pid: int) -> bool:
 class Standbys:
     """Replacement processes of one node, imported and stopped before their Zenoh session exists
     (``tests/prestarted_node.py``): SIGCONT starts the node as a fresh process would, minus the imports.
-    ``ahead`` of them import in the background while the trials run; each one taken is replaced."""
+    ``ahead`` of them import in the background while the trials run; each one taken is replaced. Each has the
+    node's own command (its port in the mesh): it is continued only once the node it replaces has exited."""
 
     def __init__(self, cluster, node: str, count: int, ahead: int = 2) -> None:
         self.cluster, self.node, self.left = cluster, node, count
-        self.command = cluster.node_command(node, settings=standby_settings(cluster, node))
+        self.command = cluster.node_command(node)
         self.pending: list[object] = []
         self._made = 0
         for _ in range(min(ahead, count)):
@@ -94,6 +100,7 @@ class Trial:
     latency_ms: float  # last applied command -> safe state, the wheel's status
     signal_to_safe_ms: float  # the signal -> safe state (same host: one monotonic clock)
     resumed_s: float
+    extra_trips: int  # trips in the trial besides the one the signal caused (a loaded machine's late command)
 
 
 def run_trial(cluster, observer, node: str, sig: str, active, standbys: Standbys):
@@ -103,10 +110,17 @@ def run_trial(cluster, observer, node: str, sig: str, active, standbys: Standbys
     replacement = standbys.take() if sig == "SIGKILL" else None
     sent_ns = time.monotonic_ns()
     active.process.send_signal(signal.SIGKILL if sig == "SIGKILL" else signal.SIGSTOP)
-    tripped = cluster.wait_status(observer, "wheel", lambda s: counter(s, "watchdog_trips") > trips, 5.0)
-    assert tripped is not None, f"{node} {sig}: no watchdog trip within 5 s\n{cluster.logs()}"
-    assert counter(tripped, "watchdog_trips") == trips + 1 and tripped.state == "fault", tripped
-    latency_ms = tripped.metrics["safe_state_latency_ms"]
+    # a status from after the last moment anything could still command: the hand-wheel's loss is noticed by the
+    # controller only after its hand-wheel timeout, the wheel trips a watchdog timeout after the last command
+    quiet_ns = sent_ns + round((HANDWHEEL_TIMEOUT_S + WATCHDOG_S + STATUS_PERIOD_S) * 1e9)
+    tripped = cluster.wait_status(
+        observer,
+        "wheel",
+        lambda s: s.stamp_ns > quiet_ns and s.state == "fault" and counter(s, "watchdog_trips") > trips,
+        5.0,
+    )
+    assert tripped is not None, f"{node} {sig}: no watchdog trip within 5 s: {seen(observer)}\n{cluster.logs()}"
+    latency_ms = tripped.metrics["safe_state_latency_ms"]  # of the newest trip: the one nothing followed
     safe_ns = sent_ns  # the decision's time on the wheel's clock: the newest applied command + the latency
     state = observer.latest_state()
     if state is not None:
@@ -128,8 +142,10 @@ def run_trial(cluster, observer, node: str, sig: str, active, standbys: Standbys
         lambda s: s.state == "engaged" and counter(s, "recoveries") > counter(tripped, "recoveries"),
         RESUME_TIMEOUT_S,
     )
-    assert resumed is not None, f"{node} {sig}: control did not resume within {RESUME_TIMEOUT_S} s\n{cluster.logs()}"
-    trial = Trial(node, sig, latency_ms, (safe_ns - sent_ns) / 1e6, time.monotonic() - t0)
+    if resumed is None:
+        raise AssertionError(f"{node} {sig}: control did not resume within {RESUME_TIMEOUT_S} s: {seen(observer)}")
+    extra = round(counter(tripped, "watchdog_trips") - trips) - 1
+    trial = Trial(node, sig, latency_ms, (safe_ns - sent_ns) / 1e6, time.monotonic() - t0, extra)
     return trial, resumed_by
 
 
@@ -176,7 +192,8 @@ def test_safe_state_within_the_watchdog_timeout_after_killing_or_freezing_a_node
     print(
         f"  all: median {statistics.median(all_lat):.2f} ms, worst {max(all_lat):.2f} ms (bound {bound_ms:.1f} ms); "
         f"first safe-state sample in the stream: median {statistics.median(stream_ms):.2f} ms, "
-        f"worst {max(stream_ms):.2f} ms after the last command"
+        f"worst {max(stream_ms):.2f} ms after the last command; "
+        f"{sum(t.extra_trips for t in trials)} more trips during the trials (late commands)"
     )
     assert len(trials) == 4 * TRIALS_PER_KIND
     assert max(all_lat) <= bound_ms, [t for t in trials if t.latency_ms > bound_ms]

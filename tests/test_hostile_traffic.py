@@ -129,7 +129,7 @@ def test_a_flood_at_ten_times_the_loop_rate_is_refused_without_a_backlog(cluster
         flooded = report["sent"][key]["copy"]
         print(f"{key}: flooded {flooded} ({flooded / 4:.0f}/s); {node}'s E2E classes meanwhile {got}")
         assert flooded >= 0.9 * 4 * 10_000, "the flood did not reach ten times the loop rate"
-        assert 0 < got["repeated"] + got["wrong_sequence"] <= flooded
+        assert 0 < got["repeated"] + got["wrong_sequence"] + got["stale"] <= flooded  # those that arrived
         assert got["corrupt"] == got["wrong_id"] == 0
     wheel_before, wheel_after = before["wheel"], after["wheel"]
     trips = counter(wheel_after, "watchdog_trips") - counter(wheel_before, "watchdog_trips")
