@@ -102,12 +102,13 @@ def node_commands(
     rt = ["--rt-priority", str(args.rt_priority)]
     law = ["--controller", args.controller, "--preset", args.preset]
     age, samples = wheel_limits
-    limits = ["--max-command-age", repr(age), "--remembered-samples", str(samples)]
+    fresh = ["--e2e-max-age", repr(age)]  # a path's delay may vary by as much as the loop delay the limits cover
+    limits = ["--max-command-age", repr(age), "--remembered-samples", str(samples), *fresh]
     actuator = ["--no-actuator-limits"] if args.no_actuator_limits else []
     wheel = ["wheel", "--rate", str(args.rate), "--initial-angle", str(args.initial_angle), *limits, *actuator]
     commands = {
         "wheel": [*wheel, *rt, *common],
-        "controller": ["controller", *law, *gains, *rt, *common],
+        "controller": ["controller", *law, *gains, *fresh, *rt, *common],
         "handwheel": ["handwheel", "--profile", args.profile, "--rate", str(args.rate), *rt, *common],
     }
     if not args.no_console:

@@ -47,6 +47,16 @@ from typing import Literal
 StribeckForm = Literal["as_written", "signed"]
 
 
+def end_stop_torque(angle: float, velocity: float, limit_rad: float, stiffness: float, damping: float) -> float:
+    """tau_stop in Nm at the pinion: the contact beyond +/- ``limit_rad`` (stiffness Nm/rad, damping Nm s/rad), which
+    only pushes. A pure function of floats (the plant's hot path: a JIT can compile it as it stands)."""
+    if angle > limit_rad:
+        return -max(0.0, stiffness * (angle - limit_rad) + damping * velocity)
+    if angle < -limit_rad:
+        return max(0.0, stiffness * (-limit_rad - angle) - damping * velocity)
+    return 0.0
+
+
 @dataclass(frozen=True, slots=True)
 class EndStop:
     """Rack end stops at +/- ``rack_travel_m``: a Kelvin-Voigt contact that only pushes (SI units, at the rack)."""
@@ -114,7 +124,7 @@ class SbwPlant:
             self._stop_d = stop.damping_ns_m * p.rack_ratio_m**2
             self.step = self._step_with_end_stop  # type: ignore[method-assign]
         else:
-            self.end_stop_rad = math.inf
+            self.end_stop_rad, self._stop_k, self._stop_d = math.inf, 0.0, 0.0
         self.reset()
 
     def reset(self) -> None:
@@ -143,12 +153,7 @@ class SbwPlant:
 
     def end_stop_torque(self, angle: float, velocity: float) -> float:
         """tau_stop in Nm (0 inside the travel, or without end stops)."""
-        limit = self.end_stop_rad
-        if angle > limit:
-            return -max(0.0, self._stop_k * (angle - limit) + self._stop_d * velocity)
-        if angle < -limit:
-            return max(0.0, self._stop_k * (-limit - angle) - self._stop_d * velocity)
-        return 0.0
+        return end_stop_torque(angle, velocity, self.end_stop_rad, self._stop_k, self._stop_d)
 
     def acceleration(self, t: float, velocity: float, torque: float, angle: float = 0.0) -> float:
         """th'' from eq. ``dyn`` (plus the end stop's torque at ``angle``, if the plant has end stops)."""
@@ -181,19 +186,20 @@ class SbwPlant:
     def _step_with_end_stop(self, t: float, torque: float, dt: float) -> None:
         """``step`` with the end stops: the same RK4, the stop's torque evaluated at each stage's angle."""
         th, w = self.angle, self.velocity
-        net, stop = self._net_acceleration, self.end_stop_torque
+        net = self._net_acceleration
+        limit, k, d = self.end_stop_rad, self._stop_k, self._stop_d
         h2 = 0.5 * dt
         inv_j = self._inv_j
         u1 = (torque - self.disturbance(t)) * inv_j
         u2 = (torque - self.disturbance(t + h2)) * inv_j
         u3 = (torque - self.disturbance(t + dt)) * inv_j
-        a1 = net(w, u1) + stop(th, w) * inv_j
+        a1 = net(w, u1) + end_stop_torque(th, w, limit, k, d) * inv_j
         th2, w2 = th + h2 * w, w + h2 * a1
-        a2 = net(w2, u2) + stop(th2, w2) * inv_j
+        a2 = net(w2, u2) + end_stop_torque(th2, w2, limit, k, d) * inv_j
         th3, w3 = th + h2 * w2, w + h2 * a2
-        a3 = net(w3, u2) + stop(th3, w3) * inv_j
+        a3 = net(w3, u2) + end_stop_torque(th3, w3, limit, k, d) * inv_j
         th4, w4 = th + dt * w3, w + dt * a3
-        a4 = net(w4, u3) + stop(th4, w4) * inv_j
+        a4 = net(w4, u3) + end_stop_torque(th4, w4, limit, k, d) * inv_j
         self.angle = th + dt / 6.0 * (w + 2.0 * w2 + 2.0 * w3 + w4)
         self.velocity = w + dt / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
 
