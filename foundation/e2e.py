@@ -117,6 +117,13 @@ def unprotect(cls: type[M], payload: bytes | bytearray, data_id: int) -> M:
         raise E2EError("corrupt", str(exc)) from None
 
 
+def decode_on_key(cls: type[M], payload: bytes | bytearray, key: str) -> M:
+    """A message as it travels on ``key``: a control message (``cls.E2E``) through the E2E check of that key's
+    data ID (E2EError, a MessageError, if corrupt or foreign), any other plainly decoded. For readers of a
+    recording or a stream outside the loop: no counter or freshness state."""
+    return unprotect(cls, payload, data_id(key)) if cls.E2E else cls.decode(payload)
+
+
 @dataclass(frozen=True, slots=True)
 class E2EParams:
     """Receiver configuration (one per key)."""

@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import Any
 
+from foundation.e2e import decode_on_key
 from foundation.keys import Keys
 from foundation.messages import (
     ALL_MESSAGES,
@@ -128,7 +129,7 @@ class ChannelMap:
         if cls is None:
             return [self._raw(key, payload, reason, log_time_ns)]
         try:
-            message = cls.decode(payload)
+            message = decode_on_key(cls, payload, key)  # a control message: its E2E form, this key's data ID
         except MessageError as exc:
             return [self._raw(key, payload, f"invalid {cls.SCHEMA}: {exc}", log_time_ns)]
         except Exception as exc:  # a decoder bug must not stop the recording: keep the payload raw, say why

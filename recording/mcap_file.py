@@ -28,6 +28,7 @@ from mcap.records import Channel, DataEnd, Footer, Header, Message, Metadata, Sc
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
+from foundation.e2e import decode_on_key
 from foundation.messages import Message as BusMessage
 from foundation.messages import MessageError
 from recording.channels import ChannelSpec, Outgoing
@@ -143,7 +144,7 @@ class McapContents:
                 continue
             for m in channel.messages:
                 try:
-                    rows.append((m.log_time_ns, cls.decode(m.data)))
+                    rows.append((m.log_time_ns, decode_on_key(cls, m.data, channel.topic)))
                 except MessageError:
                     continue
         rows.sort(key=lambda row: row[0])
