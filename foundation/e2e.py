@@ -117,6 +117,11 @@ def unprotect(cls: type[M], payload: bytes | bytearray, data_id: int) -> M:
         raise E2EError("corrupt", str(exc)) from None
 
 
+def encode_on_key(message: Message, key: str) -> bytes:
+    """A message's wire form on ``key``: a control message E2E-protected with that key's data ID, any other plain."""
+    return protect(message, data_id(key)) if message.E2E else message.encode()
+
+
 def decode_on_key(cls: type[M], payload: bytes | bytearray, key: str) -> M:
     """A message as it travels on ``key``: a control message (``cls.E2E``) through the E2E check of that key's
     data ID (E2EError, a MessageError, if corrupt or foreign), any other plainly decoded. For readers of a

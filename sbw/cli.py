@@ -1,4 +1,4 @@
-"""The sbw command line: simulation, delay bounds, nodes, router, delay relays, the demo and recordings.
+"""The sbw command line: simulation, delay bounds, nodes, router, delay relays, the re-arm, the demo and recordings.
 
 Every command takes ``--json`` (one JSON object on stdout; progress and logs on
 stderr). A bad argument is one line on stderr and exit status 2, never a trace.

@@ -25,6 +25,7 @@ import time
 import pytest
 from websockets.sync.client import connect
 
+from foundation.e2e import encode_on_key
 from foundation.keys import Keys
 from foundation.messages import HandwheelCommand, NodeLog, WheelState
 from foundation.zenoh_io import open_session
@@ -83,16 +84,13 @@ def test_a_websocket_client_subscribes_and_decodes_the_bridged_channels(tmp_path
             seq = 0
             while not stop.is_set():
                 seq += 1
-                state_pub.put(
-                    WheelState(
-                        seq=seq,
-                        stamp_ns=time.monotonic_ns(),
-                        plant_time_s=seq * 0.005,
-                        true_angle_rad=0.1,
-                        watchdog="engaged",
-                    ).encode()
+                now = time.monotonic_ns()
+                state = WheelState(
+                    seq=seq, stamp_ns=now, plant_time_s=seq * 0.005, true_angle_rad=0.1, watchdog="engaged"
                 )
-                command_pub.put(HandwheelCommand(seq=seq, stamp_ns=time.monotonic_ns(), angle_rad=0.2).encode())
+                state_pub.put(encode_on_key(state, keys.wheel_state))  # as the nodes publish them: E2E-protected
+                command = HandwheelCommand(seq=seq, stamp_ns=time.monotonic_ns(), angle_rad=0.2)
+                command_pub.put(encode_on_key(command, keys.handwheel_command))
                 if seq % 50 == 0:
                     session.put(
                         keys.log("wheel"),

@@ -19,6 +19,7 @@ import jsonschema
 import numpy as np
 import pytest
 
+from foundation.e2e import encode_on_key
 from foundation.keys import Keys
 from foundation.messages import (
     ALL_MESSAGES,
@@ -40,6 +41,7 @@ from sbw.cli import main
 from tests.recording_checks import as_foxglove, validator
 
 KEYS = Keys("synthetic")
+ANY_KEY = f"{KEYS.prefix}/any/key"
 T0 = 1_700_000_000_000_000_000
 
 
@@ -47,7 +49,8 @@ T0 = 1_700_000_000_000_000_000
 
 
 def state(seq: int, watchdog: str = "engaged", **kw) -> bytes:
-    return WheelState(seq=seq, stamp_ns=seq * 1_000_000, plant_time_s=seq * 1e-3, watchdog=watchdog, **kw).encode()
+    message = WheelState(seq=seq, stamp_ns=seq * 1_000_000, plant_time_s=seq * 1e-3, watchdog=watchdog, **kw)
+    return encode_on_key(message, KEYS.wheel_state)  # as the wheel publishes it: E2E-protected
 
 
 def test_each_message_goes_byte_for_byte_to_its_key_with_its_schema():
@@ -61,8 +64,10 @@ def test_each_message_goes_byte_for_byte_to_its_key_with_its_schema():
     for cls in ALL_MESSAGES:  # every registered message has a channel schema, unknown to the map's code
         (typed,) = [
             o
-            for o in m.on_sample(f"{KEYS.prefix}/any/key", cls(seq=1, stamp_ns=2).encode(), T0)
-            if o.channel.topic == f"{KEYS.prefix}/any/key"
+            for o in m.on_sample(
+                f"{KEYS.prefix}/any/key", encode_on_key(cls(seq=1, stamp_ns=2), f"{KEYS.prefix}/any/key"), T0
+            )
+            if o.channel.topic == ANY_KEY
         ]
         assert typed.channel.schema_name == cls.SCHEMA
         validator(json.loads(typed.channel.schema_data)).validate(json.loads(typed.data))
@@ -123,7 +128,11 @@ def test_the_log_channel_gets_node_lines_state_changes_and_settings_changes_once
 def test_frames_follow_the_wheel_and_the_console_speed_at_their_rate():
     frames = CarFrames(FrameSettings(rate_hz=50.0))
     m = ChannelMap(KEYS, frames)
-    m.on_sample(KEYS.handwheel_command, HandwheelCommand(seq=1, stamp_ns=1, angle_rad=0.6).encode(), T0)
+    m.on_sample(
+        KEYS.handwheel_command,
+        encode_on_key(HandwheelCommand(seq=1, stamp_ns=1, angle_rad=0.6), KEYS.handwheel_command),
+        T0,
+    )
     m.on_sample(KEYS.console_view, ConsoleView(seq=1, stamp_ns=1, speed_kmh=36.0, steering_ratio=12.0).encode(), T0)
     transforms: dict[str, list[dict]] = {}
     for seq in range(1, 1001):  # 1 s of plant time at 1 kHz, the pinion held at 0.3 rad
@@ -280,7 +289,7 @@ def synthetic_run(path: Path, n: int = 2000, error_rad: float = 0.01, delay_s: f
     delays = delay_s * (1.0 + 0.5 * rng.random(n))
 
     def put(key: str, message, t: int) -> None:
-        for out in m.on_sample(key, message.encode(), T0 + t):
+        for out in m.on_sample(key, encode_on_key(message, key), T0 + t):
             sink.write(out)
 
     counters = {"ticks": 0.0, "deadline_misses": 0.0, "watchdog_trips": 0.0, "rejected.sbw.TorqueCommand": 0.0}
