@@ -41,6 +41,7 @@ STATUS_PERIOD_S = 0.1  # the nodes' status cadence
 TRIALS_PER_KIND = 10  # per (node, signal): 20 per node, 40 in all
 RESUME_TIMEOUT_S = 10.0
 RESTART_FLOW_S = 5.0  # issue 11: flow resumes within 5 s of a restart
+VOID_TRIALS_MAX = 4  # trials a loss-of-control trip may void (then re-armed and run again) before the test fails
 START_TIMEOUT_S = 90.0  # a process's start-up (imports at normal priority on a loaded machine): not under test
 
 
@@ -141,10 +142,14 @@ def run_trial(cluster, observer, node: str, sig: str, active, standbys: Standbys
     tripped = cluster.wait_status(
         observer,
         "wheel",
-        lambda s: s.stamp_ns > quiet_ns and s.state == "fault" and counter(s, "watchdog_trips") > trips,
+        lambda s: (
+            s.stamp_ns > quiet_ns
+            and (s.state == "tripped" or (s.state == "fault" and counter(s, "watchdog_trips") > trips))
+        ),
         5.0,
     )
     assert tripped is not None, f"{node} {sig}: no watchdog trip within 5 s: {seen(observer)}\n{cluster.logs()}"
+    void = tripped.state == "tripped"  # a loss-of-control trip got there first: safe, but no watchdog trial
     latency_ms = tripped.metrics["safe_state_latency_ms"]  # of the newest trip: the one nothing followed
     safe_ns = sent_ns  # the decision's time on the wheel's clock: the newest applied command + the latency
     state = observer.latest_state()
@@ -160,6 +165,8 @@ def run_trial(cluster, observer, node: str, sig: str, active, standbys: Standbys
         time.sleep(0.05)  # frozen a while past the trip
         resumed_by = active
         active.process.send_signal(signal.SIGCONT)
+    if void:
+        rearm.if_tripped(cluster, observer)
     t0 = time.monotonic()
     resumed = cluster.wait_status(
         observer,
@@ -169,6 +176,8 @@ def run_trial(cluster, observer, node: str, sig: str, active, standbys: Standbys
     )
     if resumed is None:
         raise AssertionError(f"{node} {sig}: control did not resume within {RESUME_TIMEOUT_S} s: {seen(observer)}")
+    if void:
+        return None, resumed_by
     extra = round(counter(tripped, "watchdog_trips") - trips) - 1
     trial = Trial(node, sig, latency_ms, (safe_ns - sent_ns) / 1e6, time.monotonic() - t0, extra)
     return trial, resumed_by
@@ -182,15 +191,22 @@ def test_safe_state_within_the_watchdog_timeout_after_killing_or_freezing_a_node
     cluster.wait_engaged(observer, START_TIMEOUT_S)
     active = {node: cluster.children[node] for node in ("controller", "handwheel")}
     # the replacements import while the SIGSTOP trials run (normal priority, beside the real-time loop)
-    standbys = {node: Standbys(cluster, node, TRIALS_PER_KIND) for node in active}
+    standbys = {node: Standbys(cluster, node, TRIALS_PER_KIND + VOID_TRIALS_MAX) for node in active}
     trials: list[Trial] = []
     rearm = Rearm(cluster)
+    voided = 0
     started = time.monotonic()
     try:
         for sig in ("SIGSTOP", "SIGKILL"):
             for _ in range(TRIALS_PER_KIND):
                 for node in ("controller", "handwheel"):
-                    trial, active[node] = run_trial(cluster, observer, node, sig, active[node], standbys[node], rearm)
+                    trial = None
+                    while trial is None:  # a trial voided by a loss-of-control trip is re-armed and run again
+                        assert voided < VOID_TRIALS_MAX, f"{voided} trials voided by trips: {rearm.trips}"
+                        trial, active[node] = run_trial(
+                            cluster, observer, node, sig, active[node], standbys[node], rearm
+                        )
+                        voided += trial is None
                     trials.append(trial)
     finally:
         for pool in standbys.values():  # let frozen standbys see their SIGTERM at teardown
@@ -220,7 +236,7 @@ def test_safe_state_within_the_watchdog_timeout_after_killing_or_freezing_a_node
         f"first safe-state sample in the stream: median {statistics.median(stream_ms):.2f} ms, "
         f"worst {max(stream_ms):.2f} ms after the last command; "
         f"{sum(t.extra_trips for t in trials)} more trips during the trials (late commands); "
-        f"{len(rearm.trips)} loss-of-control trips re-armed between trials {rearm.trips}"
+        f"{len(rearm.trips)} loss-of-control trips re-armed ({voided} trials voided and run again): {rearm.trips}"
     )
     assert len(trials) == 4 * TRIALS_PER_KIND
     assert max(all_lat) <= bound_ms, [t for t in trials if t.latency_ms > bound_ms]
