@@ -32,6 +32,7 @@ STREAMS = {
 }
 NODES = ("wheel", "controller", "handwheel")
 ROGUE_PER_KEY = 10_000
+START_TIMEOUT_S = 90.0  # the loop's start-up (imports at normal priority on a loaded machine): not under test
 
 
 def counter(status, name: str) -> float:
@@ -68,7 +69,7 @@ def attack(cluster, mode: str, *flags: str):
     ``after``; ``before`` and ``after`` bracket the rogue's whole run."""
     observer = cluster.observer()
     cluster.start_loop()
-    cluster.wait_engaged(observer)
+    cluster.wait_engaged(observer, START_TIMEOUT_S)
     time.sleep(0.5)
     sent_before = statuses(cluster, observer)
     before = statuses(cluster, observer, newest(sent_before) + 20_000_000)
