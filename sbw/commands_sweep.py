@@ -197,6 +197,8 @@ def _title(conditions: Any, live: bool = False) -> str:
 
 
 def _cell(row: dict[str, Any], tolerance_deg: float) -> str:
+    if row["rms_error_deg"] is None:
+        return "n/a!"  # a live run not measured (its note says why)
     if row["lost"]:
         return f"lost@{row['lost_at_s']:.2f}s"
     mark = "*" if row["rms_error_deg"] > tolerance_deg else ""

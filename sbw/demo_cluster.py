@@ -36,6 +36,10 @@ RECORDER_START_S = 60.0  # the recorder's own start-up (imports, session) on a l
 RECORDER_STOP_S = 60.0  # it writes what it has queued (a backlog on a loaded machine), then the footer
 
 
+class DemoDidNotStart(UsageError):
+    """A child exited, or a port or the closed loop did not come up in time (a loaded machine, a port in use)."""
+
+
 @dataclass(frozen=True)
 class DemoPlan:
     """Where everything of one demo goes: derived from its flags, checked, nothing started yet."""
@@ -143,7 +147,7 @@ def running_demo(args: argparse.Namespace, plan: DemoPlan, log: TextIO | None = 
                 rt = ["--rt-priority", str(args.rt_priority)]
                 group.start("router", ["router", *rt, *settings.as_flags()], describe(settings))
                 if not wait_for_port(ports.router):  # clients give up at once on a router not yet listening
-                    raise UsageError(f"the router did not listen on port {ports.router}")
+                    raise DemoDidNotStart(f"the router did not listen on port {ports.router}")
             observing = secure.node_settings("observer") if secure else plan.direct
             if args.record is not None:  # before the nodes: it sees them come up
                 recording = secure.node_settings("recorder") if secure else observing
@@ -156,7 +160,7 @@ def running_demo(args: argparse.Namespace, plan: DemoPlan, log: TextIO | None = 
                 settings = relay_session(relay, plan.direct)
                 group.start(f"relay-{relay.name}", relay.command(args.vehicle, args.rt_priority, settings), where)
                 if not wait_for_port(relay.listen_port, RELAY_START_TIMEOUT_S):
-                    raise UsageError(f"the {relay.name} relay did not listen on port {relay.listen_port}")
+                    raise DemoDidNotStart(f"the {relay.name} relay did not listen on port {relay.listen_port}")
             for name, command in node_commands(args, plan.wheel_limits, plan.delay_control).items():
                 if secure:
                     settings = secure.node_settings(name)
@@ -232,7 +236,7 @@ def _wait_for_recording(path: Path, child: Any) -> None:
 def wait_engaged(demo: RunningDemo, stop: threading.Event, timeout_s: float = ENGAGE_TIMEOUT_S) -> bool:
     """Wait until the wheel reports the loop engaged: True, or False if ``stop`` was set first.
 
-    UsageError if a child exits or the loop does not close within ``timeout_s``.
+    DemoDidNotStart if a child exits or the loop does not close within ``timeout_s``.
     """
     deadline = time.monotonic() + timeout_s
     while not stop.is_set():
@@ -242,7 +246,7 @@ def wait_engaged(demo: RunningDemo, stop: threading.Event, timeout_s: float = EN
         dead = demo.group.exited()
         if dead or time.monotonic() > deadline:
             why = f"{', '.join(c.name for c in dead)} exited" if dead else f"no closed loop after {timeout_s:.0f} s"
-            raise UsageError(f"the demo did not start: {why}")
+            raise DemoDidNotStart(f"the demo did not start: {why}")
         time.sleep(0.05)
     return False
 

@@ -24,13 +24,15 @@ with no injected delay: the ``loop_delay_p50_ms`` column), the relay's schedule,
 
 from __future__ import annotations
 
+import itertools
 import math
 import os
+import sys
 import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from typing import TextIO
 
 import numpy as np
@@ -49,7 +51,7 @@ LIVE_WINDOW_S = 2.0 * math.pi
 LIVE_INITIAL_ANGLE_RAD = 0.1  # th(0) of the offline sweep (sim.scenarios.Conditions)
 WALL_FACTOR = 4.0  # a loaded machine runs the loop late: wall time allowed per second of window
 WALL_SLACK_S = 20.0
-ENGAGE_TIMEOUT_S = 120.0  # Python, numpy and Zenoh in four processes: long on a busy machine
+ENGAGE_TIMEOUT_S = 180.0  # Python, numpy and Zenoh in four processes: minutes on a machine starved by others' loops
 PORTS_PER_RUN = 8  # the nodes' 4 ports, then the relays' 4 (p2p)
 POLL_S = 0.1
 # This process watches each run at SCHED_FIFO below the nodes' 50 (the demo's --rt-priority): on a machine whose
@@ -68,10 +70,15 @@ class LiveSweepRow(SweepRow):
     complete: bool = False  # the window was measured (or the wheel lost) within the wall-time bound
     watchdog_trips: int = 0  # during the run (a trip: 50 ms without a command, the loop was open)
     deadline_miss_ratio: float | None = None  # the wheel's, over the run: the machine's load shows here
+    note: str | None = None  # why a run was not measured (its demo did not start, twice)
 
     @property
     def passes(self) -> bool:
         return self.complete and SweepRow.passes.fget(self)  # type: ignore[attr-defined]
+
+    def as_dict(self) -> dict[str, object]:
+        """JSON-safe: a metric that was not measured (nan) is null."""
+        return {k: None if isinstance(v, float) and not math.isfinite(v) else v for k, v in asdict(self).items()}
 
 
 @dataclass(frozen=True, slots=True)
@@ -246,15 +253,46 @@ def _run_serially(
     rows: list[LiveSweepRow],
     lost_laws: set[str],
 ) -> None:
+    attempts = itertools.count()  # every start gets its own vehicle name and the other block of ports
     for i, case in enumerate(cases):
         if progress is not None:
             progress(i / len(cases))
         if case.label in lost_laws and not settings.every_delay:
             continue
-        row = run_live_case(case, settings, i, stop, log)
-        rows.append(row)
+        rows.append(_run_with_retry(case, settings, attempts, stop, log))
+        row = rows[-1]
         if row.lost:
             lost_laws.add(case.label)
+
+
+def _run_with_retry(
+    case: SweepCase, settings: LiveSettings, attempts: Iterator[int], stop: threading.Event, log: TextIO | None
+) -> LiveSweepRow:
+    """A case whose demo did not start (a loaded machine) is tried once more on fresh ports and a fresh
+    vehicle; failing again, its row says so (``complete: false``, ``note``) and the sweep goes on."""
+    from sbw.demo_cluster import DemoDidNotStart
+
+    why = ""
+    for _ in range(2):
+        try:
+            return run_live_case(case, settings, next(attempts), stop, log)
+        except DemoDidNotStart as exc:
+            why = str(exc)
+            print(f"sbw sweep --live: {case.label} at {1e3 * case.delay_s:g} ms: {why}", file=log or sys.stderr)
+    nan = math.nan
+    return LiveSweepRow(
+        case.controller,
+        case.preset,
+        case.conditions.profile,
+        case.delay_s,
+        nan,
+        nan,
+        nan,
+        False,
+        None,
+        None,
+        note=f"not measured, twice: {why}",
+    )
 
 
 def gaps(live: Sequence[SweepRow], offline: Sequence[SweepRow]) -> dict[str, dict[str, object]]:
@@ -269,7 +307,7 @@ def gaps(live: Sequence[SweepRow], offline: Sequence[SweepRow]) -> dict[str, dic
             o = by_case.get((label, r.delay_s))
             if o is None:
                 continue
-            held = not r.lost and not o.lost
+            held = not r.lost and not o.lost and math.isfinite(r.rms_error_deg)
             points.append(
                 {
                     "delay_s": r.delay_s,

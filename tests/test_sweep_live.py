@@ -163,3 +163,24 @@ def test_a_live_sweep_holds_the_tuned_artdc_at_10_ms_and_stops_at_its_loss_at_10
     leftovers = subprocess.run(["pgrep", "-f", vehicle], capture_output=True, text=True).stdout.split()
     assert leftovers == [], f"processes of the sweep still running: {leftovers}"
     assert np.isfinite(held["rms_torque_nm"])
+
+
+def test_a_case_whose_demo_did_not_start_twice_is_an_unmeasured_row_and_the_sweep_goes_on(monkeypatch):
+    from sbw.demo_cluster import DemoDidNotStart
+
+    started: list[int] = []
+
+    def fail(case, settings, index, stop, log):
+        started.append(index)
+        raise DemoDidNotStart("the demo did not start: no closed loop after 180 s")
+
+    monkeypatch.setattr(live_sweep, "run_live_case", fail)
+    import threading
+
+    rows = live_sweep.run_live_sweep([CASE, CASE], LiveSettings(), threading.Event())
+    assert started == [0, 1, 2, 3]  # each start on the other port block, under its own vehicle name
+    assert [r.complete for r in rows] == [False, False] and "twice" in rows[0].note
+    d = rows[0].as_dict()
+    assert d["rms_error_deg"] is None and json.dumps(d, allow_nan=False)
+    assert tolerated_delays(rows) == {"pid": None}
+    assert gaps(rows, [_offline(0.02, 0.3)])["pid"]["points"][0]["rms_gap_deg"] is None
