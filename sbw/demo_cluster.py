@@ -248,10 +248,12 @@ def wait_engaged(demo: RunningDemo, stop: threading.Event, timeout_s: float = EN
 
 
 def _relay_port_base(args: argparse.Namespace, ports: Ports, wanted: bool) -> int:
-    """The relays' first port: ``--relay-port-base``, else the first block after the nodes' clear of the router."""
+    """The relays' first port: ``--relay-port-base``, else the first block after the nodes' clear of the router
+    and of the console's page."""
     from sbw.relays import relay_ports
 
     taken = {*ports.mesh().values(), *([ports.router] if args.topology == "routed" else [])}
+    taken |= set() if args.no_console else {args.console_port}
     if args.relay_port_base is None:
         base = args.port_base + 4
         while set(relay_ports(args.topology, base)) & taken:
@@ -259,7 +261,8 @@ def _relay_port_base(args: argparse.Namespace, ports: Ports, wanted: bool) -> in
         return base
     base = args.relay_port_base
     if wanted and (not 1024 <= base <= 65000 or set(relay_ports(args.topology, base)) & taken):
-        raise UsageError(f"--relay-port-base {base}: needs 1024..65000, clear of the nodes' ports {sorted(taken)}")
+        clear = f"clear of the nodes' and the console's ports {sorted(taken)}"
+        raise UsageError(f"--relay-port-base {base}: needs 1024..65000, {clear}")
     return base
 
 

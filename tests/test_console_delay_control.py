@@ -168,3 +168,18 @@ def test_the_wheels_limits_cover_the_consoles_range():
     assert console[console.index("--net-delay-path") + 1] == "command=wheel:up"
     assert console[console.index("--max-net-delay-ms") + 1] == "300.0"
     assert "--net-delay-path" not in node_commands(args, limits)["console"]
+
+
+def test_the_relays_default_ports_skip_the_consoles_page():
+    from sbw.demo_cluster import _relay_port_base
+    from sbw.launcher import Ports
+    from sbw.relays import relay_ports
+
+    args = demo_args(port_base=21000, console_port=21004)  # right where the relays' block would start
+    args.topology = "p2p"
+    base = _relay_port_base(args, Ports(21000, 21009), True)
+    assert 21004 not in relay_ports("p2p", base) and base == 21005
+    explicit = demo_args(port_base=21000, relay_port_base=21005, console_port=21006)
+    explicit.topology = "p2p"
+    with pytest.raises(ValueError, match="clear of"):
+        _relay_port_base(explicit, Ports(21000, 21009), True)
