@@ -39,6 +39,11 @@ GAIN_SLIDERS: dict[str, tuple[GainSlider, ...]] = {
         GainSlider("ki", "Ki (Nm/rad s)", 0.0, 10000.0, 100.0),
         GainSlider("kd", "Kd (Nm s/rad)", 0.0, 30.0, 0.5),
     ),
+    "predictor": (
+        GainSlider("inertia_nominal_kgm2", "J hat (kg m^2)", 0.05, 0.4, 0.01),
+        GainSlider("damping_nominal_nms", "B hat (Nm s/rad)", 0.0, 2.0, 0.05),
+        GainSlider("max_delay_s", "fallback beyond (s)", 0.1, 2.0, 0.05),
+    ),
 }
 
 # The laws the console offers: label -> (controller, preset).
@@ -49,6 +54,7 @@ LAW_CHOICES: dict[str, tuple[str, str]] = {
     "ARTDC as written": ("artdc", ""),
     "AROLC tuned (ch. 3 scen. 1)": ("arolc", "tuned"),
     "PID": ("pid", ""),
+    "predictor (delay-compensating)": ("predictor", ""),
 }
 
 
@@ -128,5 +134,5 @@ def status_markdown(
         + (" · exceeded" if m.get("loop_delay_p99_ms", 0.0) > bound_ms else " · within"),
     ]
     if controller and controller.detail:
-        lines.append(f"**Rejected selection** {controller.detail}")
+        lines.append(f"**Controller** {controller.detail}")  # a law's note (predictor fallback) or a rejected selection
     return "  \n".join(lines)

@@ -58,6 +58,10 @@ class ControlLaw(ABC):
     def gains(self) -> dict[str, float]:
         """Current adaptive gains (or fixed gains) by name, for diagnostics."""
 
+    def status(self) -> str:
+        """A short note on the law's condition for the node's status ("" when all is normal)."""
+        return ""
+
     def step(self, measurement: Measurement, reference: Reference, dt: float) -> ControlOutput:
         torque, surface = self._law(measurement, reference, dt)
         saturated = False

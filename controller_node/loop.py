@@ -20,6 +20,10 @@ dynamics (about 1 s), so the wheel joins the driver's command smoothly
 instead of taking a step. The reference sent with each command (and used for
 the tracking error) is this aligned one.
 
+Each measurement carries its ``WheelSample``: the sample's seq and stamp, the
+raw encoder angle, and the command in force with its measured loop delay, as
+the wheel reported them (the ``predictor`` law reads them, the others don't).
+
 ``select()`` switches the law at runtime (a fresh instance with the given
 gains); invalid selections raise ValueError and leave the running law alone.
 A law whose output is not finite is reset and its output is not sent.
@@ -36,7 +40,7 @@ from controller_node.estimator import EstimatorParams, VelocityEstimator
 from controller_node.registry import make_controller, resolve_gains
 from foundation.messages import HandwheelCommand, TorqueCommand, WheelState
 from foundation.prefilter import PrefilterParams, ReferencePrefilter
-from foundation.signals import Measurement, Reference
+from foundation.signals import Measurement, Reference, WheelSample
 
 NS = 1_000_000_000
 
@@ -122,8 +126,17 @@ class ControllerCore:
         if reference is None:
             self.counters.no_reference += 1
             return None
-        reference = self._aligned(reference, Measurement(angle, velocity), state.watchdog == "engaged", dt)
-        out = self.law.step(Measurement(angle, velocity), reference, dt)
+        engaged = state.watchdog == "engaged"
+        reference = self._aligned(reference, Measurement(angle, velocity), engaged, dt)
+        sample = WheelSample(
+            seq=state.seq,
+            stamp_s=state.stamp_ns / NS,
+            sensor_angle=state.measured_angle_rad,
+            applied_sample_seq=state.applied_sample_seq,
+            applied_loop_delay_s=state.loop_delay_s,
+            engaged=engaged,
+        )  # the sample's age stays unknown: the wheel's clock is not ours
+        out = self.law.step(Measurement(angle, velocity, sample), reference, dt)
         if not all(math.isfinite(v) for v in (out.torque, out.diagnostics.surface, *out.diagnostics.gains.values())):
             self.counters.non_finite_outputs += 1  # a law that blew up: restart it, send nothing
             self.law.reset()

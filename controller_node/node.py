@@ -63,7 +63,7 @@ def run(args: argparse.Namespace, stop: threading.Event) -> int:
                     selection_error = ""
                 except ValueError as exc:
                     io.count_rejected(ControllerSelection.SCHEMA)
-                    selection_error = str(exc)
+                    selection_error = f"rejected selection: {exc}"
             if status.due():
                 p50, p99, _ = compute_us.summary()
                 io.publish_status(
@@ -74,6 +74,6 @@ def run(args: argparse.Namespace, stop: threading.Event) -> int:
                         **{f"gain.{k}": v for k, v in core.law.gains().items()},
                     },
                     {**vars(core.counters), "state_overwritten": state_in.overwritten},
-                    detail=selection_error,
+                    detail="; ".join(note for note in (core.law.status(), selection_error) if note),
                 )
     return 0

@@ -11,6 +11,16 @@ from controller_node.artdc import TUNED_OVERRIDES, ArolcController, ArtdcControl
 from controller_node.asmc import AsmcController, AsmcParams
 from controller_node.base import ControlLaw
 from controller_node.pid import PidController, PidParams
+from controller_node.predictor import PredictorController, PredictorParams
+
+
+def _predictor(params: PredictorParams, torque_limit_nm: float | None = None) -> ControlLaw:
+    """The predictor around a fresh base law (built here: the predictor module knows no registry)."""
+    if params.base not in CONTROLLERS:
+        raise ValueError(f"predictor: unknown base law {params.base!r}; choose from {', '.join(CONTROLLERS)}")
+    base = make_controller(params.base, resolve_gains(params.base, params.base_preset))
+    return PredictorController(params, base, torque_limit_nm)
+
 
 CONTROLLERS: dict[str, tuple[Callable[..., ControlLaw], type]] = {
     "adaptive": (AdaptiveController, AdaptiveParams),
@@ -18,6 +28,7 @@ CONTROLLERS: dict[str, tuple[Callable[..., ControlLaw], type]] = {
     "artdc": (ArtdcController, ArtdcParams),
     "arolc": (ArolcController, ArtdcParams),
     "pid": (PidController, PidParams),
+    "predictor": (_predictor, PredictorParams),
 }
 
 
@@ -87,6 +98,13 @@ def _coerce(name: str, annotation: object, value: Override | None) -> Override |
             return float(value)
         except ValueError:
             raise ValueError(f"{name} takes a number, got {value!r}") from None
+    if kind in ("int", str(int)):
+        if isinstance(value, bool):
+            raise ValueError(f"{name} takes an integer, got {value!r}")
+        try:
+            return int(str(value))
+        except ValueError:
+            raise ValueError(f"{name} takes an integer, got {value!r}") from None
     if kind in ("bool", str(bool)):
         if isinstance(value, bool):
             return value

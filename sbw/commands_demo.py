@@ -32,7 +32,14 @@ from typing import Any
 
 from foundation.delay_grammar import DELAY_HELP
 from sbw.cli_common import UsageError, emit
-from sbw.commands_nodes import CONTROLLERS, PROFILE_HELP, add_estimator_arg, add_gain_arg, add_rt_priority_arg
+from sbw.commands_nodes import (
+    CONTROLLERS,
+    PROFILE_HELP,
+    add_estimator_arg,
+    add_gain_arg,
+    add_playout_arg,
+    add_rt_priority_arg,
+)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -49,6 +56,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--no-actuator-limits", action="store_true", help="no torque or rate limit at the wheel (thesis conditions)"
     )
+    add_playout_arg(p)
     p.add_argument("--port-base", type=int, default=7451, help="first of the nodes' loopback ports (default 7451)")
     p.add_argument("--router-port", type=int, default=7447, help="router port for --topology routed (default 7447)")
     p.add_argument("--vehicle", default="demo", help="vehicle name (keys under sbw/<vehicle>/)")

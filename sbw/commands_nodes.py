@@ -13,7 +13,14 @@ from collections.abc import Callable
 
 from foundation.zenoh_settings import LOOPBACK, ROUTER_PORT, ZenohSettings, add_zenoh_args
 
-CONTROLLERS = ("adaptive", "asmc", "artdc", "arolc", "pid")  # controller_node.registry.CONTROLLERS (tested)
+CONTROLLERS = (
+    "adaptive",
+    "asmc",
+    "artdc",
+    "arolc",
+    "pid",
+    "predictor",
+)  # controller_node.registry.CONTROLLERS (tested)
 ESTIMATOR_MODELS, DEFAULT_ESTIMATOR = ("cv", "ca", "disturbance"), "cv"  # controller_node.estimator (tested)
 PROFILE_HELP = (
     "sine[:A[:W]], step[:A[:P]], chirp[:A[:F0[:F1[:T]]]], hold[:A], manual[:A], trace:FILE (default sine = sin(t))"
@@ -40,6 +47,15 @@ def add_rt_priority_arg(p: argparse.ArgumentParser, default: int = 0) -> None:
     )
 
 
+def add_playout_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--playout-delay",
+        type=float,
+        default=0.0,
+        help="de-jitter: the wheel applies each command at its sample's time + S (default 0: on arrival)",
+    )
+
+
 def wheel_args(p: argparse.ArgumentParser) -> None:
     add_rt_priority_arg(p)
     p.add_argument("--rate", type=float, default=1000.0, help="loop rate in Hz (default 1000)")
@@ -62,6 +78,7 @@ def wheel_args(p: argparse.ArgumentParser) -> None:
         metavar="N",
         help="samples a command may answer; cover max-command-age at the rate (default 512)",
     )
+    add_playout_arg(p)
     p.add_argument("--seed", type=int, default=0, help="encoder noise seed")
     p.add_argument("--spin", type=float, default=0.0, help="busy-wait this long (s) before each deadline (default 0)")
 

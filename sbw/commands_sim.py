@@ -46,7 +46,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         p.set_defaults(handler=handler)
 
     p = sim_sub.add_parser("run", help="one closed-loop run: A sin(w t) under a delay model")
-    p.add_argument("--controller", default="adaptive", help="adaptive, asmc, artdc, arolc or pid")
+    p.add_argument("--controller", default="adaptive", help="adaptive, asmc, artdc, arolc, pid or predictor")
+    p.add_argument("--preset", default="", help="a named gain set of the law (artdc, arolc: tuned)")
     p.add_argument("--amplitude", type=float, default=1.0, help="A in rad (default 1)")
     p.add_argument("--omega", type=float, default=1.0, help="w in rad/s (default 1)")
     p.add_argument("--duration", type=float, default=20.0, help="seconds (default 20)")
@@ -65,6 +66,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--torque-limit", type=float, default=None, help="actuator torque limit in Nm (default off)")
     p.add_argument("--rate-limit", type=float, default=None, help="actuator slew limit in Nm/s (default off)")
     p.add_argument("--stribeck", choices=("as_written", "signed"), default="as_written", help="friction form")
+    p.add_argument(
+        "--plant-inertia", type=float, default=None, help="the plant's J in kg m^2 (default the thesis's 0.14)"
+    )
+    p.add_argument(
+        "--plant-damping", type=float, default=None, help="the plant's B in Nm s/rad (default the thesis's 0.8)"
+    )
+    p.add_argument(
+        "--playout-delay", type=float, default=0.0, help="hold each command until its sample's time + S (default 0)"
+    )
     p.add_argument("--gain", action="append", default=[], metavar="NAME=VALUE", help="override a controller gain")
     p.add_argument("--seed", type=int, default=0, help="seed of the encoder noise and jitter")
     p.add_argument(
@@ -140,19 +150,21 @@ def run_thesis_ch3(args: argparse.Namespace) -> int:
 
 def run_single(args: argparse.Namespace) -> int:
     from controller_node.estimator import EstimatorParams, VelocityEstimator
-    from controller_node.registry import make_controller, parse_gains
+    from controller_node.registry import make_controller, parse_gains, resolve_gains
     from foundation.delay import parse_delay
     from handwheel_node.profiles import Sine
     from sim.closed_loop import ClosedLoop, SimConfig, simulate
     from wheel_node.actuator import Actuator, ActuatorLimits
-    from wheel_node.plant import PlantParams, SbwPlant
+    from wheel_node.plant import SbwPlant
     from wheel_node.sensor import Encoder, EncoderParams
 
     config = SimConfig(args.duration, args.dt, args.substeps, stop_on_loss=not args.through_loss)
-    controller = make_controller(args.controller, parse_gains(args.gain), torque_limit_nm=args.torque_limit)
+    gains = resolve_gains(args.controller, args.preset, parse_gains(args.gain))
+    controller = make_controller(args.controller, gains, torque_limit_nm=args.torque_limit)
     encoder = Encoder(EncoderParams(seed=args.seed)) if args.sensor == "encoder" else None
+    plant = _plant_params(args)
     loop = ClosedLoop(
-        plant=SbwPlant(PlantParams(stribeck=args.stribeck)),
+        plant=SbwPlant(plant),
         controller=controller,
         reference=Sine(args.amplitude, args.omega),
         actuator=Actuator(ActuatorLimits(args.torque_limit, args.rate_limit)),
@@ -161,6 +173,7 @@ def run_single(args: argparse.Namespace) -> int:
         command_delay=parse_delay(args.delay, seed=args.seed),
         sensor_delay=parse_delay(args.sensor_delay, seed=args.seed + 1),
         ordered_network=args.channel == "ordered",
+        playout_delay_s=args.playout_delay,
     )
     with ProgressBar(f"sim {args.controller}") as bar:
         result = simulate(loop, config, bar)
@@ -183,6 +196,10 @@ def run_single(args: argparse.Namespace) -> int:
             "torque_limit_nm": args.torque_limit,
             "rate_limit_nm_s": args.rate_limit,
             "stribeck": args.stribeck,
+            "plant_inertia_kgm2": plant.inertia_kgm2,
+            "plant_damping_nms": plant.damping_nms,
+            "playout_delay_s": args.playout_delay,
+            "preset": args.preset,
             "gains": parse_gains(args.gain),
             "through_loss": args.through_loss,
         },
@@ -199,6 +216,18 @@ def run_replay(args: argparse.Namespace) -> int:
         raise UsageError(f"{args.recording}: no such file")
     emit(run_replay.replay_recording(load(args.recording)), args.json, run_replay.text)
     return 0
+
+
+def _plant_params(args: argparse.Namespace) -> Any:
+    """The thesis plant, with J and B replaced where asked (the law keeps its own nominal values)."""
+    from wheel_node.plant import PlantParams
+
+    changes = {"stribeck": args.stribeck}
+    if args.plant_inertia is not None:
+        changes["inertia_kgm2"] = args.plant_inertia
+    if args.plant_damping is not None:
+        changes["damping_nms"] = args.plant_damping
+    return PlantParams(**changes)
 
 
 def _with_duration(conditions: Any, duration: float | None) -> Any:

@@ -64,6 +64,7 @@ def plan_demo(args: argparse.Namespace) -> DemoPlan:
     from handwheel_node.source import parse_profile
     from sbw.launcher import observer_settings
     from sbw.relays import delay_paths, demo_delay, plan_relays, through_relays
+    from wheel_node.wheel import WheelParams
 
     if not 1024 <= args.port_base <= 65000:
         raise UsageError(f"--port-base must be in 1024..65000, got {args.port_base}")
@@ -87,6 +88,7 @@ def plan_demo(args: argparse.Namespace) -> DemoPlan:
     direct = through_relays("observer", observer_settings(topology, ports), relays)  # type: ignore[arg-type]
     controlled = [] if args.no_console else delay_paths(relays, delay)
     control_max_s, wheel_limits = _wheel_limits(args, delay, controlled)
+    WheelParams(playout_delay_s=getattr(args, "playout_delay", 0.0), max_command_age_s=wheel_limits[0])
     return DemoPlan(
         topology, Keys(args.vehicle), ports, delay, relays, wheel_limits, direct, (controlled, control_max_s)
     )
@@ -104,7 +106,9 @@ def node_commands(
     age, samples = wheel_limits
     limits = ["--max-command-age", repr(age), "--remembered-samples", str(samples)]
     actuator = ["--no-actuator-limits"] if args.no_actuator_limits else []
+    playout = getattr(args, "playout_delay", 0.0)  # the wheel's play-out buffer (sbw demo --playout-delay)
     wheel = ["wheel", "--rate", str(args.rate), "--initial-angle", str(args.initial_angle), *limits, *actuator]
+    wheel += ["--playout-delay", repr(playout)] if playout else []
     commands = {
         "wheel": [*wheel, *rt, *common],
         "controller": ["controller", *law, *gains, "--estimator", args.estimator, *rt, *common],

@@ -10,10 +10,15 @@ Fixed step and deterministic. Each controller period Ts (zero-order hold):
   4. actuate   tau is sent on the command delay line with the time of the
                sample it answers; the plant advances Ts in ``plant_substeps``
                RK4 sub-steps, each applying the newest delivered command
-               through the actuator limits.
+               through the actuator limits. With ``playout_delay_s`` D > 0 a
+               command is held until its sample's time + D (the wheel's
+               play-out buffer), so jitter below D becomes a constant delay.
 The recorded loop delay of a tick is that of the command delivered during it
 (arrival time minus the time of the sample it was computed from), the quantity
-the wheel node measures live for each command it applies.
+the wheel node measures live for each command it applies. Each sample carries,
+as the wheel's do, the sample answered by the command in force and its loop
+delay (``WheelSample``, which the ``predictor`` law reads), and its age when
+the controller answers it (one clock offline).
 
 Loss of the wheel: after each tick the true state is checked. The wheel is
 *lost* once |th - th^d| exceeds ``loss_error_deg`` (45 deg, the "no loss" line
@@ -38,7 +43,7 @@ import numpy as np
 from controller_node.base import ControlLaw
 from controller_node.velocity_filters import AngleVelocityEstimator
 from foundation.delay import DelayModel, NoDelay
-from foundation.signals import Measurement
+from foundation.signals import Measurement, WheelSample
 from handwheel_node.profiles import ReferenceProfile
 from sim.metrics import TrackingMetrics, tracking_metrics
 from sim.network import DelayLine
@@ -87,10 +92,13 @@ class ClosedLoop:
     command_delay: DelayModel = field(default_factory=NoDelay)
     sensor_delay: DelayModel = field(default_factory=NoDelay)
     ordered_network: bool = False  # order-preserving delay lines (TCP, the netdelay relay), see sim.network
+    playout_delay_s: float = 0.0  # 0: a command acts when it arrives
 
     def __post_init__(self) -> None:
         if self.sensor is not None and self.estimator is None:
             raise ValueError("an encoder measures angle only: give an estimator for the velocity")
+        if not 0.0 <= self.playout_delay_s < math.inf:
+            raise ValueError(f"playout delay must be finite and >= 0 s, got {self.playout_delay_s}")
 
 
 @dataclass(frozen=True)
@@ -132,8 +140,9 @@ def simulate(loop: ClosedLoop, config: SimConfig | None = None, progress: Progre
         loop.sensor.reset()
     if loop.estimator is not None:
         loop.estimator.reset()
-    sensor_line: DelayLine[tuple[float, float]] = DelayLine(loop.sensor_delay, loop.ordered_network)
-    command_line: DelayLine[tuple[float, float]] = DelayLine(loop.command_delay, loop.ordered_network)
+    sensor_line: DelayLine[tuple[float, float, int, float]] = DelayLine(loop.sensor_delay, loop.ordered_network)
+    command_line: DelayLine[tuple[float, float, int]] = DelayLine(loop.command_delay, loop.ordered_network)
+    playout = loop.playout_delay_s if loop.playout_delay_s > 0.0 else -math.inf
 
     n, ts, substeps = config.ticks, config.controller_period_s, config.plant_substeps
     h = ts / substeps
@@ -142,7 +151,8 @@ def simulate(loop: ClosedLoop, config: SimConfig | None = None, progress: Progre
     gains: dict[str, np.ndarray] = {}
     report_every = max(1, n // 100)
     last_sample_seq = 0
-    applied_seq = 0
+    applied_seq = 0  # of the command line's packets
+    applied_sample_seq, applied_delay = 0, 0.0  # the sample answered by the command in force, its loop delay
     last_command = 0.0
     limit = config.divergence_velocity_rad_s
     loss_rad = math.radians(config.loss_error_deg)
@@ -155,26 +165,39 @@ def simulate(loop: ClosedLoop, config: SimConfig | None = None, progress: Progre
         t = t0 + k * ts
         # 1. sense
         if loop.sensor is None:
-            sensor_line.send(t, (plant.angle, plant.velocity))
+            sensor_line.send(t, (plant.angle, plant.velocity, applied_sample_seq, applied_delay))
         else:
-            sensor_line.send(t, (loop.sensor.read(plant.angle), 0.0))
+            sensor_line.send(t, (loop.sensor.read(plant.angle), 0.0, applied_sample_seq, applied_delay))
         sample = sensor_line.receive(t)
         ref = reference.sample(t)
         # 2. estimate, 3. control
         if sample is None:
             measurement = None
-        elif loop.estimator is None:
-            measurement = Measurement(*sample.value)
         else:
-            fresh = sample.sequence != last_sample_seq
-            # the torque the actuator applies now, as the wheel reports it in each sample (WheelState)
-            angle_hat, velocity_hat = loop.estimator.step(sample.value[0] if fresh else None, ts, actuator.torque)
-            measurement = Measurement(angle_hat, velocity_hat)
+            angle, velocity, in_force, in_force_delay = sample.value
+            exact = loop.estimator is None
+            wheel_sample = WheelSample(
+                sample.sequence,
+                sample.sent_at,
+                angle,
+                velocity if exact else math.nan,
+                in_force,
+                in_force_delay,
+                True,
+                t - sample.sent_at,
+            )
+            if exact:
+                measurement = Measurement(angle, velocity, wheel_sample)
+            else:
+                fresh = sample.sequence != last_sample_seq
+                # the torque the actuator applies now, as the wheel reports it in each sample (WheelState)
+                angle_hat, velocity_hat = loop.estimator.step(angle if fresh else None, ts, actuator.torque)
+                measurement = Measurement(angle_hat, velocity_hat, wheel_sample)
         if measurement is not None:
             last_sample_seq = sample.sequence
             out = controller.step(measurement, ref, ts)
             last_command = out.torque
-            command_line.send(t, (out.torque, sample.sent_at))
+            command_line.send(t, (out.torque, sample.sent_at, sample.sequence), sample.sent_at + playout)
             for name, value in out.diagnostics.gains.items():
                 if name not in gains:
                     gains[name] = np.full(n, np.nan)
@@ -204,7 +227,8 @@ def simulate(loop: ClosedLoop, config: SimConfig | None = None, progress: Progre
                 rec["torque_applied"][k] = torque
             if delivered is not None and delivered.sequence != applied_seq:
                 applied_seq = delivered.sequence
-                rec["loop_delay_s"][k] = t_sub - delivered.value[1]
+                applied_sample_seq, applied_delay = delivered.value[2], t_sub - delivered.value[1]
+                rec["loop_delay_s"][k] = applied_delay
             plant.step(t_sub, torque, h)
         if not abs(plant.velocity) < limit:  # also catches NaN
             diverged_at = t + ts

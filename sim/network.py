@@ -10,6 +10,11 @@ channel. Two kinds of channel:
 - order-preserving (``ordered=True``, what TCP and the ``netdelay`` relay do):
   no packet overtakes an earlier one, arrival_k = max(t_k + h(t_k), arrival_{k-1}),
   so a late packet holds back the ones behind it (head-of-line blocking).
+
+``send(..., not_before=T)`` holds a packet until T after its network arrival:
+the wheel's play-out buffer, which applies a command at its sample's stamp plus
+a fixed delay (the hold is at the receiver, so it does not hold back the
+packets behind it on an ordered channel).
 """
 
 from __future__ import annotations
@@ -48,11 +53,13 @@ class DelayLine(Generic[T]):
         self.dropped = 0
         self._last_arrival = -math.inf
 
-    def send(self, t: float, value: T) -> None:
+    def send(self, t: float, value: T, not_before: float = -math.inf) -> None:
+        """Send at t; it arrives after the model's delay, and not before ``not_before`` (a play-out buffer)."""
         self._sequence += 1
         arrival = t + self.model.delay_at(t)
         if self.ordered:  # release = max(t + h(t), previous release)
             arrival = self._last_arrival = max(arrival, self._last_arrival)
+        arrival = max(arrival, not_before)
         heapq.heappush(self._pending, (arrival, self._sequence, t, value))
 
     def receive(self, t: float) -> Delivery[T] | None:

@@ -24,6 +24,7 @@ from controller_node.asmc import AsmcController, AsmcParams
 from controller_node.base import ControlLaw, sat, sgn, tracking_error
 from controller_node.delay_bound import lyapunov_p
 from controller_node.pid import PidController, PidParams, pole_placement_gains
+from controller_node.predictor import PredictorController
 from controller_node.registry import (
     controller_names,
     default_params,
@@ -495,7 +496,7 @@ def test_pid_params_validation():
 
 
 def test_controller_names():
-    assert sorted(controller_names()) == ["adaptive", "arolc", "artdc", "asmc", "pid"]
+    assert sorted(controller_names()) == ["adaptive", "arolc", "artdc", "asmc", "pid", "predictor"]
 
 
 @pytest.mark.parametrize(
@@ -506,6 +507,7 @@ def test_controller_names():
         ("artdc", ArtdcController),
         ("arolc", ArolcController),
         ("pid", PidController),
+        ("predictor", PredictorController),
     ],
 )
 def test_make_controller(name, cls):

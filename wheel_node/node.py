@@ -41,7 +41,9 @@ def wheel_params(args: argparse.Namespace) -> WheelParams:
     """The wheel's settings from its flags; an unset limit keeps WheelParams' default."""
     limits = {"max_command_age_s": args.max_command_age, "remembered_samples": args.remembered_samples}
     return WheelParams(
-        watchdog_timeout_s=args.watchdog_timeout, **{name: value for name, value in limits.items() if value is not None}
+        watchdog_timeout_s=args.watchdog_timeout,
+        playout_delay_s=args.playout_delay,
+        **{name: value for name, value in limits.items() if value is not None},
     )
 
 
@@ -91,6 +93,7 @@ def run(args: argparse.Namespace, stop: threading.Event) -> int:
                         "loop_delay_p99_ms": d99 * 1e3,
                         "loop_delay_max_ms": d_max * 1e3,
                         "plant_time_s": core.plant_time_s,
+                        "playout_delay_ms": core.params.playout_delay_s * 1e3,
                         "angle_rad": core.plant.angle,
                         "torque_nm": core.actuator.torque,
                         "max_command_age_ms": core.params.max_command_age_s * 1e3,

@@ -16,7 +16,7 @@ samples, so an observer needs only the wheel-state stream.
 
 A command is applied only if it answers a sample this node published (its
 sample seq and stamp match: the node remembers ``remembered_samples``), is
-newer than the command in force, and its sample is younger than
+newer than the command in force (or held), and its sample is younger than
 ``max_command_age_s``. Anything else is counted and dropped: a rejected message
 never reaches the actuator. Both limits bound the loop delay the wheel accepts
 (200 ms and 512 samples at 1 kHz by default); ``limits_for_delay`` sizes them
@@ -28,6 +28,13 @@ next sample was taken is counted in ``e2e_deadline_misses`` (of ``e2e_deadline_s
 this node's clock. Beside the adapter's wheel-local misses (its own tick finishing late), this
 counts the whole sample -> controller -> actuation path.
 
+Play-out buffer (de-jitter, off by default). With ``playout_delay_s`` D > 0 a
+valid command is held until its sample's stamp + D and applied then (the
+plant integrated exactly up to that instant), so every command acts D after
+its sample whatever the network's jitter below D: the loop delay becomes a
+known constant. A command arriving later than that is applied on arrival
+(counted ``late_for_playout``).
+
 Watchdog. Engaged, if no command is applied for ``watchdog_timeout_s`` the
 wheel goes to "fault": the actuator's safe state, an active short circuit of
 the motor, i.e. a pure damping torque -c th' (no commanded torque). The next
@@ -37,7 +44,7 @@ valid command re-engages the loop.
 from __future__ import annotations
 
 import math
-from collections import OrderedDict
+from collections import OrderedDict, deque
 from dataclasses import dataclass
 
 from foundation.messages import TorqueCommand, WatchdogState, WheelState
@@ -55,6 +62,7 @@ class WheelParams:
     max_command_age_s: float = 0.2  # a command answering an older sample is refused (the loop delay it allows)
     safe_damping_nms: float = 5.0  # active short circuit: tau = -c th'
     remembered_samples: int = 512  # samples a command may answer: cover max_command_age_s at the sample rate
+    playout_delay_s: float = 0.0  # > 0: apply each command at its sample's stamp + this
 
     def __post_init__(self) -> None:
         for name in ("max_substep_s", "watchdog_timeout_s", "max_command_age_s", "safe_damping_nms"):
@@ -64,6 +72,11 @@ class WheelParams:
             raise ValueError(f"wheel: remembered_samples must be an integer, got {self.remembered_samples!r}")
         if self.remembered_samples < 1:
             raise ValueError(f"wheel: remembered_samples must be >= 1, got {self.remembered_samples}")
+        if not 0.0 <= self.playout_delay_s < self.max_command_age_s:
+            raise ValueError(
+                f"wheel: playout_delay_s must be >= 0 and below max_command_age_s ({self.max_command_age_s} s), "
+                f"got {self.playout_delay_s}"
+            )
 
 
 DEFAULT_WHEEL_PARAMS = WheelParams()
@@ -95,6 +108,8 @@ class WheelCounters:
     watchdog_trips: int = 0
     e2e_deadline_samples: int = 0  # samples followed by another one since the loop closed
     e2e_deadline_misses: int = 0  # of those, the ones whose command was not applied before the next
+    commands_held: int = 0  # by the play-out buffer
+    late_for_playout: int = 0
 
     @property
     def rejected(self) -> int:
@@ -131,35 +146,48 @@ class WheelCore:
         self._samples: OrderedDict[int, tuple[int, float]] = OrderedDict()  # seq -> (stamp ns, true angle)
         self._last_ns: int | None = None  # time up to which the plant has been integrated
         self.new_delays: list[tuple[int, float]] = []
+        self._playout_ns = round(self.params.playout_delay_s * NS)
+        self._held: deque[tuple[int, TorqueCommand, float]] = deque()  # (due ns, command, true angle of its sample)
 
     # -- inputs ----------------------------------------------------------------------------------------------
 
     def on_command(self, command: TorqueCommand, now_ns: int) -> str | None:
-        """Apply a decoded torque command now; returns None if applied, else the rejection reason."""
+        """Apply (or hold, with a play-out delay) a decoded torque command; None if accepted, else the reason."""
         stamp, true_angle = self._samples.get(command.sample_seq, (None, 0.0))
         if stamp is None or stamp != command.sample_stamp_ns:
             self.counters.rejected_unknown_sample += 1
             return "unknown_sample"
-        if command.sample_seq <= self.command.sample_seq:
+        newest = self._held[-1][1].sample_seq if self._held else self.command.sample_seq
+        if command.sample_seq <= newest:
             self.counters.rejected_out_of_order += 1
             return "out_of_order"
-        age_s = (now_ns - stamp) / NS
-        if age_s > self.params.max_command_age_s:
+        if (now_ns - stamp) / NS > self.params.max_command_age_s:
             self.counters.rejected_too_old += 1
             return "too_old"
+        due_ns = stamp + self._playout_ns
+        if self._playout_ns and due_ns > now_ns:
+            self._held.append((due_ns, command, true_angle))
+            self.counters.commands_held += 1
+            return None
+        if self._playout_ns:
+            self.counters.late_for_playout += 1
         self.advance(now_ns)
+        self._apply(command, true_angle, stamp, now_ns)
+        return None
+
+    def _apply(self, command: TorqueCommand, true_angle: float, stamp_ns: int, now_ns: int) -> None:
+        delay_s = (now_ns - stamp_ns) / NS
         self.state = "engaged"
         self.command = AppliedCommand(
             command.torque_nm,
             command.sample_seq,
-            age_s,
+            delay_s,
             now_ns,
             command.reference_angle_rad,
             true_angle - command.reference_angle_rad,
         )
         self.counters.commands_applied += 1
-        self.new_delays.append((command.sample_seq, age_s))
-        return None
+        self.new_delays.append((command.sample_seq, delay_s))
 
     def check_watchdog(self, now_ns: int) -> None:
         if self.state == "engaged" and (now_ns - self.command.applied_ns) / NS > self.params.watchdog_timeout_s:
@@ -198,10 +226,20 @@ class WheelCore:
     # -- the plant in real time ------------------------------------------------------------------------------
 
     def advance(self, now_ns: int) -> None:
-        """Integrate the plant over the real time since the last call (frozen while waiting)."""
+        """Integrate the plant over the real time since the last call, applying held commands when due."""
+        while self._held and self._held[0][0] <= now_ns:
+            due_ns, command, true_angle = self._held.popleft()
+            self._integrate(due_ns)
+            self._apply(command, true_angle, command.sample_stamp_ns, due_ns)
+        self._integrate(now_ns)
+
+    def _integrate(self, now_ns: int) -> None:
+        """The plant from the last call to now under the command in force (frozen while waiting)."""
         last = self._last_ns
+        if last is not None and now_ns <= last:
+            return
         self._last_ns = now_ns
-        if last is None or self.state == "waiting" or now_ns <= last:
+        if last is None or self.state == "waiting":
             return
         remaining = (now_ns - last) / NS
         max_step = self.params.max_substep_s

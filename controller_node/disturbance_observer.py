@@ -1,0 +1,216 @@
+"""Disturbance observer of the predictor: an extended Kalman filter of the plant augmented with what it learns.
+
+State z = [th, th', d0, d0', b, W_0 .. W_{N-1}]: the pinion's angle and
+velocity, the slow disturbance offset and its rate, the inverse inertia
+b = 1/J, and the weights of the friction map f (``controller_node.prediction``).
+Model between samples (eq. P1 with J = 1/b, the applied torque tau from the
+timeline of commands):
+
+    th'' = b (tau - B_hat th' - d0 - f(th'; W))                             eq. (P3)
+    d0'' = w_r,  b' = w_b,  W_i' = w_W   (random walks; w_a on th'' itself)
+
+The mean is propagated with the model's own integrator (eq. P2, the torque
+switching where the wheel reported the new command acting), the covariance
+with the Jacobian at the interval's start:
+
+    P = F P F' + Q h,   F = I + h dg/dz  (h^2/2 terms on th)                 eq. (P4)
+
+then updated with the sample (EKF, Kalman 1960; Jazwinski 1970): the encoder
+angle alone (R = sigma^2 + LSB^2/12) or, with exact state feedback, angle and
+velocity. So the observer is also the predictor's state estimator: it uses the
+torque it knows was applied, which a model-free filter cannot (that one's
+velocity error, D times over, would become the prediction's).
+
+What each state takes: d0 follows the rack force and aligning torque as a
+local ramp; f what depends on the velocity (Coulomb and Stribeck friction and,
+under model mismatch, (B - B_hat) th'); b the inertia, which a disturbance
+estimate alone would mistake for a disturbance proportional to th'' (and a
+prediction over 0.2 s on a 20 % wrong inertia, fed back at the base law's
+gain, is unstable: measured, see docs/thesis-notes.md). The weight at th' = 0
+is pinned (zero variance), which makes d0 and f distinguishable; variances stop
+growing at their priors, so an unvisited velocity never winds up. This is the
+disturbance observer (Ohnishi et al. 1996) in its extended-state Kalman form
+(cf. Han 2009's ESO), with a velocity-scheduled friction map as in the
+friction-compensation survey of Armstrong-Helouvry, Dupont & Canudas de Wit
+(1994, Automatica 30(7)).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from controller_node.prediction import map_position, map_slope, map_value, predict_state
+
+TH, V, D0, RATE, B = 0, 1, 2, 3, 4  # indices into z; the map's weights follow
+W = 5
+
+
+@dataclass(frozen=True, slots=True)
+class ObserverParams:
+    map_knots: int = 35  # N, odd: the middle knot is th' = 0
+    map_scale_rad_s: float = 0.05  # v_s of u = asinh(th'/v_s)
+    map_spacing: float = 0.35  # du between knots (knots at +-0.018, +-0.038, +-0.061 ... +-9.6 rad/s)
+    angle_std_rad: float = 4.86e-4  # the encoder: sqrt(sigma_n^2 + LSB^2/12) of the 12-bit encoder with 2e-4 noise
+    exact_angle_std_rad: float = 1e-6  # when the state is measured exactly (the thesis's feedback)
+    exact_velocity_std_rad_s: float = 1e-3
+    acceleration_psd: float = 1.0  # (rad/s^2)^2/Hz: what the model misses, w_a
+    offset_psd: float = 0.01  # Nm^2/s
+    offset_rate_psd: float = 0.1  # (Nm/s)^2/s
+    inverse_inertia_psd: float = 1.0  # (1/(kg m^2))^2/s
+    map_psd: float = 0.01  # Nm^2/s per weight
+    offset_prior_std_nm: float = 10.0
+    offset_rate_prior_std_nm_s: float = 1.0
+    inverse_inertia_prior_std: float = 0.3  # relative to 1/J_hat
+    map_prior_std_nm: float = 2.0
+    velocity_prior_std_rad_s: float = 1.0  # at the first sample, if the velocity is not measured
+
+    def __post_init__(self) -> None:
+        if self.map_knots < 3 or self.map_knots % 2 == 0:
+            raise ValueError(f"observer: map_knots must be odd and >= 3, got {self.map_knots}")
+        for name in ("map_scale_rad_s", "map_spacing", "angle_std_rad", "exact_angle_std_rad"):
+            if getattr(self, name) <= 0.0:
+                raise ValueError(f"observer: {name} must be positive, got {getattr(self, name)}")
+        if not 0.0 < self.inverse_inertia_prior_std < 1.0:
+            raise ValueError("observer: inverse_inertia_prior_std must be in (0, 1)")
+
+
+class DisturbanceObserver:
+    """Mean z and covariance P of eqs. (P3)-(P4); ``propagate`` over each interval, then ``correct``."""
+
+    def __init__(self, inertia_kgm2: float, damping_nms: float, params: ObserverParams | None = None) -> None:
+        self.params = p = params or ObserverParams()
+        self.inertia_nominal, self.damping = inertia_kgm2, damping_nms
+        b0 = 1.0 / inertia_kgm2
+        self._b_range = (0.5 * b0, 2.0 * b0)
+        n = W + p.map_knots
+        self._center = W + p.map_knots // 2
+        self._noise = np.full(n, p.map_psd)
+        self._noise[:W] = 0.0, p.acceleration_psd, p.offset_psd, p.offset_rate_psd, p.inverse_inertia_psd
+        self._prior = np.full(n, p.map_prior_std_nm**2)
+        self._prior[:W] = (
+            math.inf,
+            math.inf,
+            p.offset_prior_std_nm**2,
+            p.offset_rate_prior_std_nm_s**2,
+            (p.inverse_inertia_prior_std * b0) ** 2,
+        )
+        self._noise[self._center] = self._prior[self._center] = 0.0  # f(0) = 0
+        self.reset()
+
+    def reset(self) -> None:
+        n = len(self._prior)
+        self.z = np.zeros(n)
+        self.z[B] = 1.0 / self.inertia_nominal
+        self.cov = np.diag(np.where(np.isfinite(self._prior), self._prior, 0.0))
+        self.initialised = False
+        self.updates = 0
+
+    # -- what the prediction reads -----------------------------------------------------------------------------
+
+    @property
+    def angle(self) -> float:
+        return float(self.z[TH])
+
+    @property
+    def velocity(self) -> float:
+        return float(self.z[V])
+
+    @property
+    def offset(self) -> float:
+        return float(self.z[D0])
+
+    @property
+    def offset_rate(self) -> float:
+        return float(self.z[RATE])
+
+    @property
+    def inertia(self) -> float:
+        return 1.0 / float(self.z[B])
+
+    @property
+    def weights(self) -> np.ndarray:
+        return self.z[W:]
+
+    def disturbance(self, velocity: float) -> float:
+        p = self.params
+        return self.offset + map_value(velocity, self.weights, p.map_scale_rad_s, p.map_spacing)
+
+    # -- the filter --------------------------------------------------------------------------------------------
+
+    def start(self, angle: float, velocity: float) -> None:
+        """(Re)start the plant states at a sample (velocity NaN: unmeasured); what was learned is kept."""
+        p = self.params
+        z, cov = self.z, self.cov
+        cov[TH, :] = cov[:, TH] = cov[V, :] = cov[:, V] = 0.0
+        z[TH] = angle
+        if math.isnan(velocity):
+            z[V] = 0.0
+            cov[TH, TH], cov[V, V] = p.angle_std_rad**2, p.velocity_prior_std_rad_s**2
+        else:
+            z[V] = velocity
+            cov[TH, TH], cov[V, V] = p.exact_angle_std_rad**2, p.exact_velocity_std_rad_s**2
+        self.initialised = True
+
+    def propagate(self, h: float, torque_before: float, switch_s: float, torque_after: float) -> None:
+        """Eq. (P3)-(P4) over an interval of h: ``torque_before`` until ``switch_s`` into it, then ``torque_after``."""
+        p = self.params
+        z, cov = self.z, self.cov
+        b, damping = float(z[B]), self.damping
+        weights = z[W:].tolist()
+        scale, spacing = p.map_scale_rad_s, p.map_spacing
+        th0, v0, d0, rate = float(z[TH]), float(z[V]), float(z[D0]), float(z[RATE])
+        # mean: the model's integrator on each constant-torque piece
+        th, v, inertia = th0, v0, 1.0 / b
+        if switch_s > 0.0:
+            first = switch_s
+            th, v = predict_state(th, v, (torque_before,), first, inertia, damping, d0, rate, weights, scale, spacing)
+        if h - switch_s > 0.0:
+            offset = d0 + rate * switch_s
+            rest = h - switch_s
+            th, v = predict_state(th, v, (torque_after,), rest, inertia, damping, offset, rate, weights, scale, spacing)
+        z[TH], z[V], z[D0] = th, v, d0 + h * rate
+        # covariance: F = I + E, E sparse in the rows of th, th' and d0
+        mean_torque = (torque_before * switch_s + torque_after * (h - switch_s)) / h
+        index, frac = map_position(v0, scale, spacing, p.map_knots)
+        net = mean_torque - damping * v0 - d0 - map_value(v0, weights, scale, spacing)
+        cols = np.array([V, D0, B, W + index, W + index + 1])
+        slope = map_slope(v0, weights, scale, spacing)
+        row_v = h * np.array([-b * (damping + slope), -b, net, -b * (1.0 - frac), -b * frac])
+        row_th = 0.5 * h * row_v
+        row_th[0] = h
+        m = cov.copy()
+        m[TH] += row_th @ cov[cols]
+        m[V] += row_v @ cov[cols]
+        m[D0] += h * cov[RATE]
+        col_th = m[:, TH] + m[:, cols] @ row_th
+        col_v = m[:, V] + m[:, cols] @ row_v
+        col_d0 = m[:, D0] + h * m[:, RATE]
+        m[:, TH], m[:, V], m[:, D0] = col_th, col_v, col_d0
+        q = p.acceleration_psd
+        m[TH, TH] += q * h**3 / 3.0
+        m[TH, V] += q * h * h / 2.0
+        m[V, TH] += q * h * h / 2.0
+        diag = m.reshape(-1)[:: len(z) + 1]  # a view of the diagonal; growth stops at the prior
+        diag += np.minimum(self._noise * h, np.maximum(self._prior - diag, 0.0))
+        self.cov = m
+
+    def correct(self, angle: float, velocity: float) -> None:
+        """The EKF update with the sample: angle (encoder) or angle and velocity (exact, ``velocity`` not NaN)."""
+        p = self.params
+        z, cov = self.z, self.cov
+        if math.isnan(velocity):
+            s = cov[TH, TH] + p.angle_std_rad**2
+            gain = cov[:, TH] / s  # K = P H' / (H P H' + R)
+            z += gain * (angle - z[TH])
+            cov -= np.outer(gain, cov[TH])  # P = P - K H P
+        else:
+            s = cov[:2, :2] + np.diag([p.exact_angle_std_rad**2, p.exact_velocity_std_rad_s**2])
+            gain = cov[:, :2] @ np.linalg.inv(s)
+            z += gain @ np.array([angle - z[TH], velocity - z[V]])
+            cov -= gain @ cov[:2]
+        self.cov = 0.5 * (cov + cov.T)
+        z[B] = min(max(z[B], self._b_range[0]), self._b_range[1])
+        self.updates += 1

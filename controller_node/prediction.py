@@ -1,0 +1,142 @@
+"""The predictor's model equations: pure functions of floats and arrays (no objects, no state).
+
+Nominal plant with a learned disturbance (eq. P1 of ``controller_node.predictor``):
+
+    J_hat th'' + B_hat th' = tau - d,    d = d0(t) + f(th')
+
+f is a piecewise-linear map of the velocity on a grid uniform in
+u = asinh(th' / v_s) / du (knots dense near standstill, where Stribeck friction
+is steep, sparse at speed), held constant beyond its end knots; its weight at
+th' = 0 is pinned to 0 so that the offset d0 and f are distinguishable.
+
+Over a step h with tau - d held, the linear part is integrated exactly
+(exponential integrator, a = B_hat / J_hat):
+
+    th'(t+h) = e^{-a h} th' + g1 (tau - d) / J_hat                       eq. (P2)
+    th(t+h)  = th + g1 th' + g2 (tau - d) / J_hat
+    g1 = (1 - e^{-a h}) / a,   g2 = (h - g1) / a
+
+and d is evaluated at the midpoint (exponential midpoint rule, order 2). The
+torque is the mean of the zero-order-held torque schedule over each step.
+Written so that ``numba.njit`` can compile them unchanged (issue 12).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+_SMALL = 1e-9
+
+
+def map_position(velocity: float, scale: float, spacing: float, knots: int) -> tuple[int, float]:
+    """The knot index i and fraction w in [0, 1] of th' on the map's grid: f = (1 - w) W[i] + w W[i+1]."""
+    s = math.asinh(velocity / scale) / spacing + 0.5 * (knots - 1)
+    if s <= 0.0:
+        return 0, 0.0
+    if s >= knots - 1:
+        return knots - 2, 1.0
+    i = int(s)
+    return i, s - i
+
+
+def map_value(velocity: float, weights: np.ndarray, scale: float, spacing: float) -> float:
+    """f(th') of eq. (P1): linear interpolation of the weights at th'."""
+    i, w = map_position(velocity, scale, spacing, len(weights))
+    return weights[i] + w * (weights[i + 1] - weights[i])
+
+
+def map_slope(velocity: float, weights: Sequence[float], scale: float, spacing: float) -> float:
+    """df/dth' of eq. (P1) (0 beyond the end knots)."""
+    knots = len(weights)
+    s = math.asinh(velocity / scale) / spacing + 0.5 * (knots - 1)
+    if s <= 0.0 or s >= knots - 1:
+        return 0.0
+    i = int(s)
+    return (weights[i + 1] - weights[i]) / (spacing * math.hypot(velocity, scale))
+
+
+def exponential_coefficients(inertia: float, damping: float, h: float) -> tuple[float, float, float]:
+    """(e^{-a h}, g1, g2) of eq. (P2) for a = B/J (the limits a -> 0 included)."""
+    a = damping / inertia
+    if a * h < _SMALL:
+        return 1.0, h, 0.5 * h * h
+    decay = math.exp(-a * h)
+    g1 = (1.0 - decay) / a
+    return decay, g1, (h - g1) / a
+
+
+def torque_step_means(breaks: np.ndarray, torques: np.ndarray, horizon: float, steps: int) -> np.ndarray:
+    """Mean torque over each of ``steps`` equal steps of [0, horizon].
+
+    ``torques[i]`` acts from ``breaks[i]`` (non-decreasing, ``breaks[0] = 0``) until the next break; the last
+    one acts to the end. Exact for the zero-order-held schedule (the cumulative integral is piecewise linear).
+    """
+    widths = np.diff(breaks)
+    cumulative = np.concatenate(([0.0], np.cumsum(torques[:-1] * widths)))
+    end = max(horizon, breaks[-1]) + 1.0
+    knots = np.append(breaks, end)
+    values = np.append(cumulative, cumulative[-1] + torques[-1] * (end - breaks[-1]))
+    edges = np.linspace(0.0, horizon, steps + 1)
+    return np.diff(np.interp(edges, knots, values)) / (horizon / steps)
+
+
+def predict_state(
+    angle: float,
+    velocity: float,
+    torque_means: Sequence[float],
+    h: float,
+    inertia: float,
+    damping: float,
+    offset: float,
+    offset_rate: float,
+    weights: Sequence[float],
+    scale: float,
+    spacing: float,
+) -> tuple[float, float]:
+    """(th, th') after len(torque_means) steps of h under eq. (P1), exponential midpoint rule (eq. P2).
+
+    ``map_value`` is inlined: this loop is the law's hot path (two map look-ups a step).
+    """
+    decay, g1, g2 = exponential_coefficients(inertia, damping, h)
+    half_decay, half_g1, _ = exponential_coefficients(inertia, damping, 0.5 * h)
+    inv_j = 1.0 / inertia
+    inv_scale, inv_spacing = 1.0 / scale, 1.0 / spacing
+    last = len(weights) - 1
+    middle = 0.5 * last
+    d_step = offset_rate * h
+    d_offset = offset + 0.5 * d_step  # d0 at the first step's midpoint
+    for tau in torque_means:
+        s = math.asinh(velocity * inv_scale) * inv_spacing + middle
+        if s <= 0.0:
+            f = weights[0]
+        elif s >= last:
+            f = weights[last]
+        else:
+            i = int(s)
+            f = weights[i] + (s - i) * (weights[i + 1] - weights[i])
+        v_mid = half_decay * velocity + half_g1 * (tau - d_offset - f) * inv_j
+        s = math.asinh(v_mid * inv_scale) * inv_spacing + middle
+        if s <= 0.0:
+            f = weights[0]
+        elif s >= last:
+            f = weights[last]
+        else:
+            i = int(s)
+            f = weights[i] + (s - i) * (weights[i + 1] - weights[i])
+        drive = (tau - d_offset - f) * inv_j
+        angle += g1 * velocity + g2 * drive
+        velocity = decay * velocity + g1 * drive
+        d_offset += d_step
+    return angle, velocity
+
+
+def preview_reference(angle: float, velocity: float, acceleration: float, horizon: float) -> tuple[float, float, float]:
+    """th^d, th^d', th^d'' extrapolated ``horizon`` ahead from their values now (second-order hold, eq. P5)."""
+    return (
+        angle + horizon * velocity + 0.5 * horizon * horizon * acceleration,
+        velocity + horizon * acceleration,
+        acceleration,
+    )
