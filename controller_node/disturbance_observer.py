@@ -56,9 +56,9 @@ class ObserverParams:
     angle_std_rad: float = 4.86e-4  # the encoder: sqrt(sigma_n^2 + LSB^2/12) of the 12-bit encoder with 2e-4 noise
     exact_angle_std_rad: float = 1e-6  # when the state is measured exactly (the thesis's feedback)
     exact_velocity_std_rad_s: float = 1e-3
-    acceleration_psd: float = 1.0  # (rad/s^2)^2/Hz: what the model misses, w_a
+    acceleration_psd: float = 0.1  # (rad/s^2)^2/Hz: what the model misses, w_a
     offset_psd: float = 0.01  # Nm^2/s
-    offset_rate_psd: float = 0.1  # (Nm/s)^2/s
+    offset_rate_psd: float = 0.01  # (Nm/s)^2/s
     inverse_inertia_psd: float = 1.0  # (1/(kg m^2))^2/s
     map_psd: float = 0.01  # Nm^2/s per weight
     offset_prior_std_nm: float = 10.0
@@ -172,45 +172,49 @@ class DisturbanceObserver:
             rest = h - switch_s
             th, v = predict_state(th, v, (torque_after,), rest, inertia, damping, offset, rate, weights, scale, spacing)
         z[TH], z[V], z[D0] = th, v, d0 + h * rate
-        # covariance: F = I + E, E sparse in the rows of th, th' and d0
+        # covariance: F = I + E, E nonzero in the rows of th, th', d0 and the columns ``cols`` only:
+        # F P F' = P + E P + (E P)' + E P E'
         mean_torque = (torque_before * switch_s + torque_after * (h - switch_s)) / h
         index, frac = map_position(v0, scale, spacing, p.map_knots)
         net = mean_torque - damping * v0 - d0 - map_value(v0, weights, scale, spacing)
-        cols = np.array([V, D0, B, W + index, W + index + 1])
         slope = map_slope(v0, weights, scale, spacing)
-        row_v = h * np.array([-b * (damping + slope), -b, net, -b * (1.0 - frac), -b * frac])
-        row_th = 0.5 * h * row_v
-        row_th[0] = h
-        m = cov.copy()
-        m[TH] += row_th @ cov[cols]
-        m[V] += row_v @ cov[cols]
-        m[D0] += h * cov[RATE]
-        col_th = m[:, TH] + m[:, cols] @ row_th
-        col_v = m[:, V] + m[:, cols] @ row_v
-        col_d0 = m[:, D0] + h * m[:, RATE]
-        m[:, TH], m[:, V], m[:, D0] = col_th, col_v, col_d0
+        cols = [V, D0, B, RATE, W + index, W + index + 1]
+        row_v = (-h * b * (damping + slope), -h * b, h * net, 0.0, -h * b * (1.0 - frac), -h * b * frac)
+        e = np.array(
+            [
+                (h, *(0.5 * h * c for c in row_v[1:])),  # th: h th', and h/2 times the th' row's other terms
+                row_v,
+                (0.0, 0.0, 0.0, h, 0.0, 0.0),  # d0: h d0'
+            ]
+        )
+        ep = e @ cov[cols]  # (E P)[:3]
+        cov[:3] += ep
+        cov[:, :3] += ep.T
+        cov[:3, :3] += ep[:, cols] @ e.T
         q = p.acceleration_psd
-        m[TH, TH] += q * h**3 / 3.0
-        m[TH, V] += q * h * h / 2.0
-        m[V, TH] += q * h * h / 2.0
-        diag = m.reshape(-1)[:: len(z) + 1]  # a view of the diagonal; growth stops at the prior
+        cov[TH, TH] += q * h**3 / 3.0
+        cov[TH, V] += q * h * h / 2.0
+        cov[V, TH] += q * h * h / 2.0
+        diag = cov.reshape(-1)[:: len(z) + 1]  # a view of the diagonal; growth stops at the prior
         diag += np.minimum(self._noise * h, np.maximum(self._prior - diag, 0.0))
-        self.cov = m
 
     def correct(self, angle: float, velocity: float) -> None:
         """The EKF update with the sample: angle (encoder) or angle and velocity (exact, ``velocity`` not NaN)."""
         p = self.params
         z, cov = self.z, self.cov
         if math.isnan(velocity):
-            s = cov[TH, TH] + p.angle_std_rad**2
-            gain = cov[:, TH] / s  # K = P H' / (H P H' + R)
+            gain = cov[:, TH] / (cov[TH, TH] + p.angle_std_rad**2)  # K = P H' / (H P H' + R)
             z += gain * (angle - z[TH])
             cov -= np.outer(gain, cov[TH])  # P = P - K H P
-        else:
-            s = cov[:2, :2] + np.diag([p.exact_angle_std_rad**2, p.exact_velocity_std_rad_s**2])
-            gain = cov[:, :2] @ np.linalg.inv(s)
+        else:  # H = [I_2 0]: S = P[:2, :2] + R inverted in closed form
+            s00 = cov[TH, TH] + p.exact_angle_std_rad**2
+            s11 = cov[V, V] + p.exact_velocity_std_rad_s**2
+            s01 = cov[TH, V]
+            det = s00 * s11 - s01 * s01
+            gain = cov[:, :2] @ np.array([[s11, -s01], [-s01, s00]]) / det  # K = P H' S^-1
             z += gain @ np.array([angle - z[TH], velocity - z[V]])
             cov -= gain @ cov[:2]
-        self.cov = 0.5 * (cov + cov.T)
-        z[B] = min(max(z[B], self._b_range[0]), self._b_range[1])
         self.updates += 1
+        if self.updates % 256 == 0:  # keep P symmetric against round-off
+            self.cov = cov = 0.5 * (cov + cov.T)
+        z[B] = min(max(z[B], self._b_range[0]), self._b_range[1])

@@ -16,7 +16,7 @@ Over a step h with tau - d held, the linear part is integrated exactly
     th(t+h)  = th + g1 th' + g2 (tau - d) / J_hat
     g1 = (1 - e^{-a h}) / a,   g2 = (h - g1) / a
 
-and d is evaluated at the midpoint (exponential midpoint rule, order 2). The
+and d is evaluated at the step's midpoint velocity (order 2). The
 torque is the mean of the zero-order-held torque schedule over each step.
 Written so that ``numba.njit`` can compile them unchanged (issue 12).
 """
@@ -68,19 +68,17 @@ def exponential_coefficients(inertia: float, damping: float, h: float) -> tuple[
     return decay, g1, (h - g1) / a
 
 
-def torque_step_means(breaks: np.ndarray, torques: np.ndarray, horizon: float, steps: int) -> np.ndarray:
-    """Mean torque over each of ``steps`` equal steps of [0, horizon].
+def torque_step_means(breaks: np.ndarray, torques: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """Mean torque over each step [edges[k], edges[k+1]] (``edges`` increasing from 0).
 
     ``torques[i]`` acts from ``breaks[i]`` (non-decreasing, ``breaks[0] = 0``) until the next break; the last
     one acts to the end. Exact for the zero-order-held schedule (the cumulative integral is piecewise linear).
     """
-    widths = np.diff(breaks)
-    cumulative = np.concatenate(([0.0], np.cumsum(torques[:-1] * widths)))
-    end = max(horizon, breaks[-1]) + 1.0
-    knots = np.append(breaks, end)
-    values = np.append(cumulative, cumulative[-1] + torques[-1] * (end - breaks[-1]))
-    edges = np.linspace(0.0, horizon, steps + 1)
-    return np.diff(np.interp(edges, knots, values)) / (horizon / steps)
+    knots = np.append(breaks, max(edges[-1], breaks[-1]) + 1.0)
+    cumulative = np.zeros(len(knots))
+    np.cumsum(torques * (knots[1:] - knots[:-1]), out=cumulative[1:])
+    integral = np.interp(edges, knots, cumulative)
+    return (integral[1:] - integral[:-1]) / (edges[1:] - edges[:-1])
 
 
 def predict_state(
@@ -96,28 +94,29 @@ def predict_state(
     scale: float,
     spacing: float,
 ) -> tuple[float, float]:
-    """(th, th') after len(torque_means) steps of h under eq. (P1), exponential midpoint rule (eq. P2).
+    """(th, th') after len(torque_means) steps of h under eq. (P1), integrated by eq. (P2).
 
-    ``map_value`` is inlined: this loop is the law's hot path (two map look-ups a step).
+    d is taken at each step's midpoint velocity, extrapolated from the last two steps (one map look-up a
+    step: second order, as the midpoint rule; the first step takes its midpoint from a half step). This
+    loop is the law's hot path, so ``map_value`` is inlined.
     """
     decay, g1, g2 = exponential_coefficients(inertia, damping, h)
-    half_decay, half_g1, _ = exponential_coefficients(inertia, damping, 0.5 * h)
     inv_j = 1.0 / inertia
     inv_scale, inv_spacing = 1.0 / scale, 1.0 / spacing
     last = len(weights) - 1
     middle = 0.5 * last
     d_step = offset_rate * h
     d_offset = offset + 0.5 * d_step  # d0 at the first step's midpoint
+    previous = math.nan
     for tau in torque_means:
-        s = math.asinh(velocity * inv_scale) * inv_spacing + middle
-        if s <= 0.0:
-            f = weights[0]
-        elif s >= last:
-            f = weights[last]
+        if previous == previous:  # not NaN: extrapolate the midpoint velocity
+            v_mid = 1.5 * velocity - 0.5 * previous
         else:
-            i = int(s)
-            f = weights[i] + (s - i) * (weights[i + 1] - weights[i])
-        v_mid = half_decay * velocity + half_g1 * (tau - d_offset - f) * inv_j
+            half_decay, half_g1, _ = exponential_coefficients(inertia, damping, 0.5 * h)
+            v_mid = (
+                half_decay * velocity
+                + half_g1 * (tau - d_offset - map_value(velocity, weights, scale, spacing)) * inv_j
+            )
         s = math.asinh(v_mid * inv_scale) * inv_spacing + middle
         if s <= 0.0:
             f = weights[0]
@@ -127,6 +126,7 @@ def predict_state(
             i = int(s)
             f = weights[i] + (s - i) * (weights[i + 1] - weights[i])
         drive = (tau - d_offset - f) * inv_j
+        previous = velocity
         angle += g1 * velocity + g2 * drive
         velocity = decay * velocity + g1 * drive
         d_offset += d_step

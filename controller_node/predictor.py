@@ -36,15 +36,19 @@ is the prediction error x(t + H) - x_hat(t + H), reported online
 (``prediction_error_deg``: each sample against the prediction made for its time).
 
 Degrade, never diverge: if H exceeds ``max_delay_s`` or the delays' spread
-(q90 - q10) exceeds ``max_jitter_s``, the law switches to a conservative mode
-(``mode`` 1, ``status()`` says why) and returns only after ``recover_s`` within
-range. That mode is a PI law on the measured (delayed) state with its crossover
-at w_c = ``fallback_crossover`` / L_99 (the 0.99 quantile of the delays, or H if
-larger), below the phase the delay takes (eq. P6):
+(q90 - q10) exceeds ``max_jitter_s``, the law switches to
+a conservative mode (``mode`` 1; ``status()`` says why) and returns only after
+``recover_s`` back in range. That mode keeps the prediction but replaces the
+base law's high-gain feedback by the model's feedforward with a low-gain
+feedback (``fallback_bandwidth_rad_s`` w_f, critically damped), eq. (P6):
 
-    tau = -K_p (e + w_i int e),  K_p = w_c sqrt(J_hat^2 w_c^2 + B_hat^2) (|P(j w_c)| = 1),  w_i = w_c / 4
+    tau = J_hat th^d_hat'' + B_hat th^d_hat' + d0 + f(th^d_hat') - J_hat w_f^2 (e_hat + 2 e_hat' / w_f)
 
-started bumplessly at the last torque. It gives up tracking, not the wheel.
+with e_hat = th_hat - th^d_hat at the predicted instant: most of the torque no
+longer depends on the prediction's timing, and the rest is too slow (w_f * the
+timing error << 1) to turn a timing error into an oscillation. It gives up
+precision, not the wheel. A prediction that is not finite restarts the
+observer from the sample (counted in ``prediction_resets``).
 Without a sample record (``Measurement.sample`` None) the law is its base law.
 """
 
@@ -70,26 +74,26 @@ _MAX_INTERVAL_S = 0.05  # longer gaps between samples teach the observer nothing
 @dataclass(frozen=True, slots=True)
 class PredictorParams:
     base: str = "pid"  # the law fed the predicted state (any registered law but this one)
-    base_preset: str = ""
+    base_preset: str = "bandwidth20"  # the PID at 20 rad/s (registry.PRESETS): the widest envelope measured
     inertia_nominal_kgm2: float = 0.14  # J_hat
     damping_nominal_nms: float = 0.8  # B_hat
-    prediction_step_s: float = 0.002  # integration step of eq. (P2); longer for long horizons (max_steps)
+    prediction_step_s: float = 0.004  # integration step of eq. (P2); longer for long horizons (max_steps)
     max_steps: int = 150
     delay_quantile: float = 0.5  # L_hat: this quantile of the measured delays
     delay_window: int = 500  # measured delays the statistics are taken over
     max_delay_s: float = 1.0  # beyond: fallback
-    max_jitter_s: float = 0.08  # q90 - q10 of the delays beyond: fallback
-    recover_s: float = 1.0  # within range this long before predicting again
+    max_jitter_s: float = 0.018  # q90 - q10 of the delays beyond: fallback (measured edge ~0.022)
+    recover_s: float = 1.0  # within range this long before the base law takes over again
     reference_preview: bool = True  # eq. (P5); False tracks the reference as it is now
-    fallback_crossover: float = 0.3  # w_c L_99 in rad of eq. (P6)
-    observer_acceleration_psd: float = 1.0  # (rad/s^2)^2/Hz: what the model misses, eq. (P3)
+    fallback_bandwidth_rad_s: float = 2.0  # w_f of eq. (P6)
+    observer_acceleration_psd: float = 0.1  # (rad/s^2)^2/Hz: what the model misses, eq. (P3)
     observer_map_psd: float = 0.01  # Nm^2/s random walk of the friction map's weights
-    observer_offset_rate_psd: float = 0.1  # (Nm/s)^2/s random walk of d0'
+    observer_offset_rate_psd: float = 0.01  # (Nm/s)^2/s random walk of d0'
 
     def __post_init__(self) -> None:
         if self.base == "predictor":
             raise ValueError("predictor: the base law cannot be the predictor itself")
-        for name in ("inertia_nominal_kgm2", "prediction_step_s", "max_delay_s", "fallback_crossover"):
+        for name in ("inertia_nominal_kgm2", "prediction_step_s", "max_delay_s", "fallback_bandwidth_rad_s"):
             if getattr(self, name) <= 0.0:
                 raise ValueError(f"predictor: {name} must be positive, got {getattr(self, name)}")
         for name in ("damping_nominal_nms", "max_jitter_s", "recover_s"):
@@ -178,8 +182,7 @@ class PredictorController(ControlLaw):
         self.mode = MODE_PREDICT
         self.reason = ""
         self._in_range_since: float | None = None
-        self._fallback_integral = 0.0
-        self._last_torque = 0.0
+        self.prediction_resets = 0
         self._sample: WheelSample | None = None
         self._interval_torque = 0.0  # the torque in force at the previous sample
 
@@ -190,6 +193,7 @@ class PredictorController(ControlLaw):
             "prediction_error_deg": math.degrees(math.sqrt(self._prediction_error_sq)),
             "disturbance_nm": self.observer.offset,
             "mode": float(self.mode),
+            "prediction_resets": float(self.prediction_resets),
             **{f"base_{k}": v for k, v in self.base.gains().items()},
         }
 
@@ -198,7 +202,6 @@ class PredictorController(ControlLaw):
 
     def step(self, measurement: Measurement, reference: Reference, dt: float) -> ControlOutput:
         out = super().step(measurement, reference, dt)
-        self._last_torque = out.torque
         if self._sample is not None:
             self.timeline.add(self._sample.seq, self._sample.stamp_s, out.torque)
         return out
@@ -213,17 +216,24 @@ class PredictorController(ControlLaw):
         self._record_applied(sample)
         self._observe(sample)
         self._score_prediction(sample.stamp_s, self.observer.angle)
-        horizon = self._horizon(sample)
+        first_pending = self._first_pending()
+        horizon = self._horizon(sample, first_pending)
         self._choose_mode(sample.stamp_s, horizon)
-        if self.mode == MODE_FALLBACK:
-            return self._fallback(Measurement(self.observer.angle, self.observer.velocity), reference, dt)
-        angle, velocity = self._predict(sample, horizon)
+        angle, velocity = self._predict(sample, horizon, first_pending)
+        if not (math.isfinite(angle) and math.isfinite(velocity)):
+            self.prediction_resets += 1
+            self.observer.reset()
+            self.observer.start(sample.sensor_angle, sample.sensor_velocity)
+            angle, velocity = self.observer.angle, self.observer.velocity
         self._predictions.append((sample.stamp_s + horizon, angle))
         ahead = horizon if math.isnan(sample.age_s) else max(0.0, horizon - sample.age_s)
         if self.params.reference_preview and ahead > 0.0:
             ref = reference
             reference = Reference(*preview_reference(ref.angle, ref.velocity, ref.acceleration, ahead))
-        out = self.base.step(Measurement(angle, velocity), reference, dt)
+        predicted = Measurement(angle, velocity)
+        if self.mode == MODE_FALLBACK:
+            return self._fallback(predicted, reference, horizon)
+        out = self.base.step(predicted, reference, dt)
         return out.torque, out.diagnostics.surface
 
     def _record_applied(self, sample: WheelSample) -> None:
@@ -254,32 +264,31 @@ class PredictorController(ControlLaw):
         obs.propagate(h, torque_before, switch, self._applied.torque)
         obs.correct(sample.sensor_angle, sample.sensor_velocity)
 
-    def _horizon(self, sample: WheelSample) -> float:
+    def _horizon(self, sample: WheelSample, first_pending: int) -> float:
         """H: when the command computed now will act, counted from the sample's stamp."""
         delays = self.delays
         horizon = 0.0
         if len(delays):
             self.jitter_s = delays.quantile(0.9) - delays.quantile(0.1)
             horizon = delays.quantile(self.params.delay_quantile)
-        first = self._first_pending()
-        if first < self.timeline.end:  # pending commands have been waiting at least this long
-            horizon = max(horizon, sample.stamp_s - float(self.timeline.stamp[first]))
+        if first_pending < self.timeline.end:  # pending commands have been waiting at least this long
+            horizon = max(horizon, sample.stamp_s - float(self.timeline.stamp[first_pending]))
         self.horizon_s = horizon
         return horizon
 
-    def _predict(self, sample: WheelSample, horizon: float) -> tuple[float, float]:
+    def _predict(self, sample: WheelSample, horizon: float, first_pending: int) -> tuple[float, float]:
         """Eq. (P2): x_hat(t_k + H) from the observer's estimate, under the torques in force and pending."""
         obs = self.observer
         if horizon <= 0.0:
             return obs.angle, obs.velocity
         p = self.params
         timeline = self.timeline
-        pending = slice(self._first_pending(), timeline.end)
+        pending = slice(first_pending, timeline.end)
         now = sample.stamp_s
         breaks = np.concatenate(([0.0], np.maximum(timeline.stamp[pending] + horizon - now, 0.0)))
         torques = np.concatenate(([self._applied.torque], timeline.torque[pending]))
         steps = min(p.max_steps, max(1, math.ceil(horizon / p.prediction_step_s)))
-        means = torque_step_means(breaks, torques, horizon, steps)
+        means = torque_step_means(breaks, torques, (horizon / steps) * np.arange(steps + 1.0))
         return predict_state(  # lists: CPython indexes them several times faster than arrays
             obs.angle,
             obs.velocity,
@@ -316,11 +325,12 @@ class PredictorController(ControlLaw):
         if horizon > p.max_delay_s:
             reason = f"delay {1e3 * horizon:.0f} ms beyond {1e3 * p.max_delay_s:.0f} ms"
         elif self.jitter_s > p.max_jitter_s:
-            reason = f"delay jitter {1e3 * self.jitter_s:.0f} ms beyond {1e3 * p.max_jitter_s:.0f} ms"
+            reason = (
+                f"delay jitter {1e3 * self.jitter_s:.0f} ms beyond {1e3 * p.max_jitter_s:.0f} ms"
+                " (a play-out delay on the wheel removes it)"
+            )
         if reason:
-            if self.mode != MODE_FALLBACK:
-                self._enter_fallback()
-            self.mode, self.reason, self._in_range_since = MODE_FALLBACK, f"fallback (PI): {reason}", None
+            self.mode, self.reason, self._in_range_since = MODE_FALLBACK, f"conservative mode: {reason}", None
             return
         if self.mode == MODE_FALLBACK:
             if self._in_range_since is None:
@@ -328,21 +338,13 @@ class PredictorController(ControlLaw):
             if now - self._in_range_since >= p.recover_s:
                 self.mode, self.reason = MODE_PREDICT, ""
                 self.base.reset()
-                self._predictions.clear()
 
-    def _enter_fallback(self) -> None:
-        self._fallback_integral = math.nan  # set bumplessly on the first fallback step
-
-    def _fallback(self, measurement: Measurement, reference: Reference, dt: float) -> tuple[float, float]:
-        """Eq. (P6): PI on the measured state, crossover below the delay's phase, bumpless."""
-        p = self.params
-        delay = max(self.delays.quantile(0.99), self.horizon_s)
-        wc = min(p.fallback_crossover / delay, 0.5 * p.damping_nominal_nms / p.inertia_nominal_kgm2 + 1e-9)
-        kp = wc * math.hypot(p.inertia_nominal_kgm2 * wc, p.damping_nominal_nms)
-        wi = 0.25 * wc
-        e, _, _ = tracking_error(measurement, reference)
-        if math.isnan(self._fallback_integral):  # tau = last torque at entry
-            self._fallback_integral = (-self._last_torque / kp - e) / wi
-        torque = -kp * (e + wi * self._fallback_integral)
-        self._fallback_integral += dt * e
-        return torque, e
+    def _fallback(self, predicted: Measurement, reference: Reference, horizon: float) -> tuple[float, float]:
+        """Eq. (P6): the model's feedforward and a low-gain feedback on the predicted state."""
+        p, obs = self.params, self.observer
+        e, e_dot, _ = tracking_error(predicted, reference)
+        w = p.fallback_bandwidth_rad_s
+        inertia = obs.inertia
+        disturbance = obs.disturbance(reference.velocity) + obs.offset_rate * horizon  # d0 + f at the instant
+        feedforward = inertia * reference.acceleration + p.damping_nominal_nms * reference.velocity + disturbance
+        return feedforward - inertia * w * w * (e + 2.0 * e_dot / w), e

@@ -10,7 +10,7 @@ from controller_node.adaptive import AdaptiveController, AdaptiveParams
 from controller_node.artdc import TUNED_OVERRIDES, ArolcController, ArtdcController, ArtdcParams
 from controller_node.asmc import AsmcController, AsmcParams
 from controller_node.base import ControlLaw
-from controller_node.pid import PidController, PidParams
+from controller_node.pid import PidController, PidParams, pole_placement_gains
 from controller_node.predictor import PredictorController, PredictorParams
 
 
@@ -32,10 +32,13 @@ CONTROLLERS: dict[str, tuple[Callable[..., ControlLaw], type]] = {
 }
 
 
-# Named gain sets: "" is the thesis's (as written); "tuned" the documented ARTDC variant.
+# Named gain sets: "" is the thesis's (as written); "tuned" the documented ARTDC variant; "bandwidth20" the
+# PID placed at 20 rad/s instead of 30, the predictor's default base law (robust to jitter, docs/thesis-notes.md).
+_KP20, _KI20, _KD20 = pole_placement_gains(0.14, 0.8, 20.0)
 PRESETS: dict[str, dict[str, Mapping[str, float | str]]] = {
     "artdc": {"tuned": TUNED_OVERRIDES},
     "arolc": {"tuned": TUNED_OVERRIDES},
+    "pid": {"bandwidth20": {"kp": _KP20, "ki": _KI20, "kd": _KD20}},
 }
 
 

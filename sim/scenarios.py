@@ -43,6 +43,10 @@ class Conditions:
     initial_velocity_rad_s: float = 0.0
     seed: int = 0  # of the encoder noise and the jitter draws
     stop_on_loss: bool = False  # end a run once the wheel is lost (SimConfig.stop_on_loss)
+    sensor_delay: str = "none"  # sensor path
+    plant_inertia_kgm2: float = 0.14  # the plant's J and B (the laws keep their own nominal values)
+    plant_damping_nms: float = 0.8
+    playout_delay_s: float = 0.0  # the wheel's play-out buffer (0: off)
 
     def __post_init__(self) -> None:
         if self.sensor not in FEEDBACK:
@@ -86,11 +90,16 @@ class RunOutcome:
 
 def build_loop(spec: RunSpec, conditions: Conditions) -> ClosedLoop:
     """The closed loop of one run: thesis plant from the stated initial state, the law, A sin(w t), the delay."""
+    c = conditions
     plant = SbwPlant(
-        PlantParams(stribeck=conditions.stribeck),  # type: ignore[arg-type]
-        PlantState(conditions.initial_angle_rad, conditions.initial_velocity_rad_s),
+        PlantParams(
+            inertia_kgm2=c.plant_inertia_kgm2,
+            damping_nms=c.plant_damping_nms,
+            stribeck=c.stribeck,  # type: ignore[arg-type]
+        ),
+        PlantState(c.initial_angle_rad, c.initial_velocity_rad_s),
     )
-    encoder = Encoder(EncoderParams(seed=conditions.seed)) if conditions.sensor == "encoder" else None
+    encoder = Encoder(EncoderParams(seed=c.seed)) if c.sensor == "encoder" else None
     return ClosedLoop(
         plant,
         make_controller(spec.controller, spec.overrides),
@@ -99,6 +108,8 @@ def build_loop(spec: RunSpec, conditions: Conditions) -> ClosedLoop:
         estimator=VelocityEstimator(EstimatorParams()) if encoder is not None else None,
         command_delay=parse_delay(conditions.delay, seed=conditions.seed),
         ordered_network=conditions.ordered_network,
+        sensor_delay=parse_delay(c.sensor_delay, seed=c.seed + 1),
+        playout_delay_s=c.playout_delay_s,
     )
 
 

@@ -306,6 +306,40 @@ def test_loop_delay_is_now_minus_the_sample_stamp():
     assert reported.applied_sample_seq == sample.seq
 
 
+def test_playout_buffer_applies_each_command_at_its_sample_stamp_plus_the_delay():
+    """With a 30 ms play-out delay a command arriving 5 ms after its sample waits until 30 ms, applied exactly
+    then (the plant integrated up to that instant); the loop delay it reports is the play-out delay; a command
+    arriving after its due time is applied on arrival and counted late; order is checked against held ones."""
+    playout = 30 * MS
+    core, actuator = spied_wheel(playout_delay_s=0.03)
+    first = core.sample(T0)
+    assert core.on_command(command_for(first, 4.0), T0 + 5 * MS) is None
+    assert core.state == "waiting" and core.counters.commands_held == 1  # held: the plant still waits
+    second = core.sample(T0 + MS)
+    assert core.on_command(command_for(second, 6.0), T0 + 7 * MS) is None
+    assert core.on_command(command_for(first, 9.0), T0 + 8 * MS) == "out_of_order"  # older than a held one
+    core.sample(T0 + 29 * MS)
+    assert core.counters.commands_applied == 0
+    reported = core.sample(T0 + 31 * MS + 500_000)  # both due by now: applied at T0 + 30 ms and T0 + 31 ms
+    assert core.counters.commands_applied == 2 and core.state == "engaged"
+    assert core.take_new_delays() == [(first.seq, pytest.approx(0.03)), (second.seq, pytest.approx(0.03))]
+    assert reported.applied_sample_seq == second.seq and reported.loop_delay_s == pytest.approx(0.03)
+    assert core.plant_time_s == pytest.approx(1.5e-3)  # engaged at T0 + 30 ms exactly
+    torques = [call[0] for call in actuator.calls]
+    assert torques[0] == 4.0 and torques[-1] == 6.0
+    late = core.sample(T0 + 40 * MS)
+    assert core.on_command(command_for(late, 2.0), late.stamp_ns + playout + 2 * MS) is None
+    assert core.counters.late_for_playout == 1 and core.command.torque_nm == 2.0
+    assert core.command.loop_delay_s == pytest.approx(0.032)
+
+
+def test_playout_delay_must_stay_below_the_command_age_limit():
+    with pytest.raises(ValueError, match="playout_delay_s"):
+        WheelParams(playout_delay_s=0.2)
+    with pytest.raises(ValueError, match="playout_delay_s"):
+        WheelParams(playout_delay_s=-0.01)
+
+
 def test_tracking_error_is_true_angle_of_the_sample_minus_the_reference():
     core, _, now = engaged_wheel(torque=8.0)
     sample = core.sample(now + 20 * MS)  # the pinion has moved away from its initial angle

@@ -1,0 +1,417 @@
+"""The delay-compensating ``predictor`` law against its targets (issue 9), offline, each beside its measurement.
+
+Every run: th^d = sin(t) rad, the thesis plant and disturbances (``SbwPlant``
+defaults unless a row changes J or B), th(0) = 0.1 rad, controller ZOH at
+1 ms, plant RK4 in 4 sub-steps, ``--duration`` s (default 40), the
+predictor with its defaults (base law: PID at 20 rad/s) unless a row says
+otherwise. Reported per row: whole-run RMS error (deg), the RMS after the
+first 5 s (no command reaches the wheel before the first delay has passed, so
+the start dominates the whole-run figure), the max error, "lost" (diverged, or
+a max error of 45 deg or more), and what the error is made of: the predictor's
+own prediction error (its online ``prediction_error_deg``, the RMS of the
+sample against the prediction made for its instant, averaged after 5 s) and
+the floor the reference preview leaves (the second-order hold's remainder for
+sin(t) over the delay, in RMS: sqrt(((cos H - 1 + H^2/2)^2 + (sin H - H)^2) / 2)).
+
+Targets (issue 9):
+  1. constant command-path delay, exact state: <= 1 deg at 179 ms, <= 2 deg at
+     300 ms, not lost at 400, 500, 600 ms;
+  2. round trip, the sensor path delayed as much as the command path: <= 2 deg
+     at 150 ms each way;
+  3. jitter 80-120 ms (uniform per packet, latest value wins) and a delay
+     trace: <= 2 deg. The trace is ``--trace FILE`` (CSV t, delay s) or
+     ``--ping-log FILE`` (a ``ping`` log: each reply's RTT as the loop delay
+     at its icmp_seq x ``--ping-interval`` s, from ``--ping-start`` s); without
+     either, a synthetic cellular-like trace (``synthetic_trace``: 100 ms base,
+     slow wander, fast jitter, two 150 ms spikes; seeded) stands in, and the
+     row says so. Beside the jitter row, the same with the wheel's play-out
+     buffer at 125 ms (offered, measured, no target);
+  4. the plant's J and B each 20 % off the law's nominal values, the four
+     combinations: <= 5 deg at 179 ms, not lost at 300 ms;
+  5. encoder + Kalman estimator instead of the exact state: <= 3 deg at 179 ms;
+  6. without delay no worse than its base law (the same PID, same run) by
+     more than 20 %;
+  7. tolerated delay (the largest swept constant delay at which the law and
+     every smaller one stay at or under 5 deg RMS without loss) at least 10x
+     the best thesis law's (adaptive, ASMC, ARTDC, AROLC, as written and
+     tuned); PID beside them for reference;
+  8. compute per sample: the predictor's ``step`` (its whole law) at the
+     1 kHz period, p50 and p99 over a 300 ms and a 600 ms delay run, against
+     the 1 ms budget (target: p99 at most half of it), PID's beside it.
+Also reported (no target): beyond its range (1.2 s constant delay; jitter
+50-500 ms) the law says so and falls back; the run's max |th| shows the wheel
+stays bounded.
+
+The runs go to a process pool (``--workers``, default 2); results do not depend
+on it (seeded). Exit status 0 when every target is met, 1 otherwise.
+
+Run: ``.venv/bin/python benchmarks/predictor_targets.py [--json] [--duration 40] [--ping-log FILE]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import re
+import sys
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from controller_node.registry import make_controller, resolve_gains
+from sbw.cli import emit
+from sim.scenarios import Conditions, RunSpec, run
+
+LOST_DEG = 45.0
+TOLERATED_RMS_DEG = 5.0
+THESIS_LAWS = (("adaptive", ""), ("asmc", ""), ("artdc", ""), ("arolc", ""), ("artdc", "tuned"), ("arolc", "tuned"))
+THESIS_DELAYS_S = (0.0, 0.005, 0.01, 0.015, 0.02, 0.03, 0.04, 0.05, 0.06, 0.08, 0.1, 0.15)
+PREDICTOR_DELAYS_S = tuple(round(0.05 * k, 2) for k in range(0, 21))  # 0 .. 1 s
+MIN_TOLERANCE_RATIO = 10.0
+NO_DELAY_MAX_RATIO = 1.2
+COMPUTE_BUDGET_S = 1e-3
+
+
+@dataclass(frozen=True)
+class Case:
+    group: str
+    label: str
+    controller: str = "predictor"
+    preset: str = ""
+    gains: dict[str, Any] = field(default_factory=dict)
+    conditions: Conditions = field(default_factory=Conditions)
+    max_rms_deg: float | None = None  # the target, if any
+    must_hold: bool = False  # the target "not lost"
+
+
+def horizon_of(spec: str) -> float:
+    """The delay a constant or round-trip spec puts on the loop (0 for others)."""
+    kind, _, rest = spec.partition(":")
+    return float(rest) if kind == "const" else 0.0
+
+
+def preview_floor_deg(horizon_s: float) -> float:
+    """RMS remainder of the second-order hold of sin(t) over H (eq. P5): the reference part of the error."""
+    h = horizon_s
+    amplitude = math.hypot(math.cos(h) - 1.0 + 0.5 * h * h, math.sin(h) - h)
+    return math.degrees(amplitude / math.sqrt(2.0))
+
+
+def evaluate(case: Case) -> dict[str, Any]:
+    spec = RunSpec(case.label, case.controller, resolve_gains(case.controller, case.preset, case.gains))
+    started = time.perf_counter()
+    outcome = run(spec, case.conditions)
+    result = outcome.result
+    error_deg = np.degrees(result.angle - result.reference_angle)
+    late = result.time >= 5.0
+    lost = result.diverged_at_s is not None or outcome.metrics.max_error_deg >= LOST_DEG
+    row: dict[str, Any] = {
+        "group": case.group,
+        "label": case.label,
+        "controller": case.controller + (f"/{case.preset}" if case.preset else ""),
+        "delay": case.conditions.delay,
+        "sensor_delay": case.conditions.sensor_delay,
+        "rms_error_deg": outcome.metrics.rms_error_deg,
+        "rms_after_5s_deg": float(np.sqrt(np.mean(error_deg[late] ** 2))) if late.any() else math.nan,
+        "max_error_deg": outcome.metrics.max_error_deg,
+        "max_abs_angle_deg": float(np.degrees(np.max(np.abs(result.angle)))),
+        "lost": lost,
+        "diverged_at_s": result.diverged_at_s,
+        "wall_s": time.perf_counter() - started,
+    }
+    gains = result.gains
+    if "prediction_error_deg" in gains and late.any():
+        row["prediction_error_deg"] = float(np.nanmean(gains["prediction_error_deg"][late]))
+        row["fallback_fraction"] = float(np.nanmean(gains["mode"]))
+    loop_delay = horizon_of(case.conditions.delay) + horizon_of(case.conditions.sensor_delay)
+    ahead = horizon_of(case.conditions.delay)  # the reference is previewed over the command path (offline)
+    if loop_delay > 0.0 and case.controller == "predictor":
+        row["preview_floor_deg"] = preview_floor_deg(ahead)
+    if case.max_rms_deg is not None:
+        row["target"] = f"<= {case.max_rms_deg:g} deg"
+        row["met"] = not lost and outcome.metrics.rms_error_deg <= case.max_rms_deg
+    elif case.must_hold:
+        row["target"] = f"not lost (max < {LOST_DEG:g} deg)"
+        row["met"] = not lost
+    return row
+
+
+# -- delay traces --------------------------------------------------------------------------------------------
+
+
+def synthetic_trace(duration_s: float, seed: int = 7) -> tuple[np.ndarray, np.ndarray]:
+    """A cellular-like one-way delay (s) every 10 ms: 100 ms + slow wander (OU, 10 ms, 5 s) + fast jitter
+    (OU, 4 ms, 50 ms) + two 150 ms spikes of 0.3 s; clipped at 40 ms. Synthetic, not recorded."""
+    rng = np.random.default_rng(seed)
+    dt = 0.01
+    n = int(duration_s / dt) + 2
+    slow = np.zeros(n)
+    fast = np.zeros(n)
+    for k in range(1, n):
+        slow[k] = slow[k - 1] * (1 - dt / 5.0) + 0.010 * math.sqrt(2 * dt / 5.0) * rng.standard_normal()
+        fast[k] = fast[k - 1] * (1 - dt / 0.05) + 0.004 * math.sqrt(2 * dt / 0.05) * rng.standard_normal()
+    t = dt * np.arange(n)
+    delay = 0.1 + slow + fast
+    for start in (0.3 * duration_s, 0.7 * duration_s):
+        delay += 0.15 * ((t >= start) & (t < start + 0.3))
+    return t, np.clip(delay, 0.04, None)
+
+
+def ping_trace(path: Path, interval_s: float, start_s: float, duration_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """(t, delay) from a ``ping`` log: reply icmp_seq=N ... time=X ms -> delay X/1000 s at N*interval - start."""
+    pairs = [
+        (int(m.group(1)) * interval_s, float(m.group(2)) * 1e-3)
+        for m in re.finditer(r"icmp_seq=(\d+)\b.*?time=([\d.]+) ms", path.read_text())
+    ]
+    if not pairs:
+        raise ValueError(f"{path}: no ping replies (icmp_seq=... time=... ms)")
+    t, delay = np.array(pairs).T
+    keep = (t >= start_s) & (t <= start_s + duration_s + 2 * interval_s)
+    if keep.sum() < 2:
+        raise ValueError(f"{path}: fewer than two replies in [{start_s}, {start_s + duration_s}] s")
+    return t[keep] - start_s, delay[keep]
+
+
+def trace_file(args: argparse.Namespace, folder: Path) -> tuple[Path, str]:
+    """The CSV the trace row runs on, and what it is."""
+    if args.trace is not None:
+        return args.trace, f"recorded: {args.trace}"
+    if args.ping_log is not None:
+        t, delay = ping_trace(args.ping_log, args.ping_interval, args.ping_start, args.duration)
+        what = f"recorded ping log {args.ping_log.name} from {args.ping_start:g} s (RTT as the loop delay)"
+    else:
+        t, delay = synthetic_trace(args.duration)
+        what = "synthetic cellular-like (no recorded trace given: --trace or --ping-log)"
+    path = folder / "trace.csv"
+    np.savetxt(path, np.column_stack([t, delay]), delimiter=",", fmt="%.6f")
+    return path, what
+
+
+# -- the cases -----------------------------------------------------------------------------------------------
+
+
+def target_cases(duration_s: float, trace: Path) -> list[Case]:
+    c = Conditions(duration_s=duration_s)
+    cases = [
+        Case("constant delay", "179 ms", conditions=replace(c, delay="const:0.179"), max_rms_deg=1.0),
+        Case("constant delay", "300 ms", conditions=replace(c, delay="const:0.3"), max_rms_deg=2.0),
+        *(
+            Case("constant delay", f"{ms} ms", conditions=replace(c, delay=f"const:{ms / 1e3:g}"), must_hold=True)
+            for ms in (400, 500, 600)
+        ),
+        Case(
+            "round trip",
+            "150 ms each way",
+            conditions=replace(c, delay="const:0.15", sensor_delay="const:0.15"),
+            max_rms_deg=2.0,
+        ),
+        Case("jitter / trace", "jitter 80-120 ms", conditions=replace(c, delay="jitter:0.08:0.12"), max_rms_deg=2.0),
+        Case(
+            "jitter / trace",
+            "jitter 80-120 ms, play-out 125 ms",
+            conditions=replace(c, delay="jitter:0.08:0.12", playout_delay_s=0.125),
+        ),
+        Case("jitter / trace", "trace", conditions=replace(c, delay=f"trace:{trace}"), max_rms_deg=2.0),
+        Case("encoder + Kalman", "179 ms", conditions=replace(c, delay="const:0.179", encoder=True), max_rms_deg=3.0),
+    ]
+    for j_sign in (+1, -1):
+        for b_sign in (+1, -1):
+            plant = {"plant_inertia_kgm2": 0.14 * (1 + 0.2 * j_sign), "plant_damping_nms": 0.8 * (1 + 0.2 * b_sign)}
+            name = f"J {j_sign * 20:+d} %, B {b_sign * 20:+d} %"
+            cases.append(
+                Case(
+                    "model mismatch",
+                    f"{name}, 179 ms",
+                    conditions=replace(c, delay="const:0.179", **plant),
+                    max_rms_deg=5.0,
+                )
+            )
+            cases.append(
+                Case(
+                    "model mismatch",
+                    f"{name}, 300 ms",
+                    conditions=replace(c, delay="const:0.3", **plant),
+                    must_hold=True,
+                )
+            )
+    cases += [
+        Case("no delay", "predictor", conditions=c),
+        Case("no delay", "its base law", controller="pid", preset="bandwidth20", conditions=c),
+        Case("beyond range", "1.2 s constant", conditions=replace(c, delay="const:1.2")),
+        Case("beyond range", "jitter 50-500 ms", conditions=replace(c, delay="jitter:0.05:0.5")),
+    ]
+    return cases
+
+
+def sweep_cases(duration_s: float) -> list[Case]:
+    c = Conditions(duration_s=duration_s)
+    cases = [
+        Case("sweep", f"{d * 1e3:g} ms", controller=law, preset=preset, conditions=replace(c, delay=f"const:{d:g}"))
+        for law, preset in (*THESIS_LAWS, ("pid", ""))
+        for d in THESIS_DELAYS_S
+    ]
+    cases += [Case("sweep", f"{d * 1e3:g} ms", conditions=replace(c, delay=f"const:{d:g}")) for d in PREDICTOR_DELAYS_S]
+    return cases
+
+
+def tolerated(rows: list[dict[str, Any]]) -> dict[str, float]:
+    """Per law: the largest swept delay at which it and every smaller one stay <= 5 deg RMS without loss."""
+    by_law: dict[str, list[tuple[float, bool]]] = {}
+    for row in rows:
+        ok = not row["lost"] and row["rms_error_deg"] <= TOLERATED_RMS_DEG
+        by_law.setdefault(row["controller"], []).append((horizon_of(row["delay"]), ok))
+    out = {}
+    for law, points in by_law.items():
+        best = math.nan
+        for delay, ok in sorted(points):
+            if not ok:
+                break
+            best = delay
+        out[law] = best
+    return out
+
+
+# -- compute per sample ---------------------------------------------------------------------------------------
+
+
+def compute_per_sample(delay_s: float, seconds: float) -> dict[str, float]:
+    """p50/p99 of one law step (us) in a closed loop under a constant delay: the predictor and PID, same loop."""
+    from handwheel_node.profiles import Sine
+    from sim.closed_loop import ClosedLoop, SimConfig, simulate
+    from sim.delay import ConstantDelay
+    from wheel_node.plant import SbwPlant
+
+    out: dict[str, float] = {}
+    for name in ("predictor", "pid"):
+        law = make_controller(name, resolve_gains(name, "bandwidth20" if name == "pid" else ""))
+        step = law.step
+        times: list[int] = []
+
+        def timed(m, r, dt, step=step, times=times):  # type: ignore[no-untyped-def]
+            t0 = time.perf_counter_ns()
+            out = step(m, r, dt)
+            times.append(time.perf_counter_ns() - t0)
+            return out
+
+        law.step = timed  # type: ignore[method-assign]
+        simulate(ClosedLoop(SbwPlant(), law, Sine(), command_delay=ConstantDelay(delay_s)), SimConfig(seconds))
+        steady = np.array(times[int(0.2 * len(times)) :]) / 1e3
+        out[f"{name}_p50_us"], out[f"{name}_p99_us"] = (float(v) for v in np.percentile(steady, [50, 99]))
+    return out
+
+
+# -- main -----------------------------------------------------------------------------------------------------
+
+
+def measure(args: argparse.Namespace) -> dict[str, Any]:
+    with tempfile.TemporaryDirectory() as folder:
+        trace, trace_what = trace_file(args, Path(folder))
+        cases = target_cases(args.duration, trace)
+        if not args.no_sweep:
+            cases += sweep_cases(args.duration)
+        with ProcessPoolExecutor(args.workers) as pool:
+            rows = list(pool.map(evaluate, cases))
+    targets = [r for r in rows if r["group"] != "sweep"]
+    payload: dict[str, Any] = {"duration_s": args.duration, "trace": trace_what, "rows": targets}
+    checks: list[tuple[str, str, bool]] = [
+        (r["group"] + ": " + r["label"], r["target"], r["met"]) for r in targets if "met" in r
+    ]
+    by_label = {r["label"]: r for r in targets if r["group"] == "no delay"}
+    ratio = by_label["predictor"]["rms_error_deg"] / by_label["its base law"]["rms_error_deg"]
+    payload["no_delay_ratio"] = ratio
+    checks.append(
+        ("no delay: predictor / its base law (RMS)", f"<= {NO_DELAY_MAX_RATIO:g}", ratio <= NO_DELAY_MAX_RATIO)
+    )
+    if not args.no_sweep:
+        sweep = [r for r in rows if r["group"] == "sweep"]
+        limits = tolerated(sweep)
+        thesis = {
+            f"{law}/{preset}" if preset else law: limits[f"{law}/{preset}" if preset else law]
+            for law, preset in THESIS_LAWS
+        }
+        best_law = max(thesis, key=lambda k: -1.0 if math.isnan(thesis[k]) else thesis[k])
+        best = thesis[best_law]
+        ratio_t = limits["predictor"] / best if best > 0 else math.inf
+        payload["sweep"] = sweep
+        payload["tolerated_s"] = limits
+        payload["tolerance_ratio"] = {
+            "predictor_s": limits["predictor"],
+            "best_thesis_law": best_law,
+            "best_thesis_s": best,
+            "ratio": ratio_t,
+        }
+        checks.append(
+            (f"tolerated delay: predictor / {best_law}", f">= {MIN_TOLERANCE_RATIO:g}x", ratio_t >= MIN_TOLERANCE_RATIO)
+        )
+    compute = {f"{ms} ms": compute_per_sample(ms / 1e3, args.compute_duration) for ms in (300, 600)}
+    payload["compute_per_sample"] = compute
+    worst_p99 = max(v["predictor_p99_us"] for v in compute.values())
+    checks.append(
+        ("compute per sample: predictor p99", f"<= {COMPUTE_BUDGET_S * 5e5:g} us", worst_p99 <= COMPUTE_BUDGET_S * 5e5)
+    )
+    payload["checks"] = [{"check": name, "target": target, "met": met} for name, target, met in checks]
+    payload["all_met"] = all(met for _, _, met in checks)
+    return payload
+
+
+def text(p: dict[str, Any]) -> str:
+    lines = [f"predictor targets, {p['duration_s']:g} s of sin(t); trace: {p['trace']}", ""]
+    head = f"{'group':<18}{'case':<34}{'RMS':>8}{'>5 s':>8}{'max':>8}{'pred.':>7}{'floor':>7}{'fb':>6}  target"
+    lines += [head, "-" * len(head)]
+    for r in p["rows"]:
+        verdict = "" if "met" not in r else ("met" if r["met"] else "MISSED")
+        case = r["label"] + (f" [{r['controller']}]" if r["controller"] != "predictor" else "")
+        lines.append(
+            f"{r['group']:<18}{case:<34}"
+            f"{r['rms_error_deg']:8.3f}{r['rms_after_5s_deg']:8.3f}{r['max_error_deg']:8.2f}"
+            f"{_fmt(r.get('prediction_error_deg'), 7, 3)}{_fmt(r.get('preview_floor_deg'), 7, 3)}"
+            f"{_fmt(r.get('fallback_fraction'), 6, 2)}  {r.get('target', '')} {verdict}"
+            + ("  LOST" if r["lost"] else "")
+            + (f"  max|th| {r['max_abs_angle_deg']:.0f} deg" if r["group"] == "beyond range" else "")
+        )
+    lines.append(f"\nno delay: predictor / its base law = {p['no_delay_ratio']:.3f}")
+    if "tolerated_s" in p:
+        lines.append("tolerated delay (<= 5 deg RMS without loss at it and every smaller swept delay):")
+        for law, value in p["tolerated_s"].items():
+            lines.append(f"  {law:<14} {value * 1e3:7.0f} ms")
+        t = p["tolerance_ratio"]
+        lines.append(f"  ratio predictor / best thesis law ({t['best_thesis_law']}): {t['ratio']:.1f}x")
+    lines.append("compute per sample (us, p50 / p99; 1 ms budget):")
+    for delay, v in p["compute_per_sample"].items():
+        lines.append(
+            f"  {delay}: predictor {v['predictor_p50_us']:.0f} / {v['predictor_p99_us']:.0f}, "
+            f"PID {v['pid_p50_us']:.0f} / {v['pid_p99_us']:.0f}"
+        )
+    lines.append("")
+    lines += [f"{'met' if c['met'] else 'MISSED':<7}{c['check']:<60}{c['target']}" for c in p["checks"]]
+    return "\n".join(lines)
+
+
+def _fmt(value: float | None, width: int, digits: int) -> str:
+    return f"{value:{width}.{digits}f}" if value is not None else " " * (width - 1) + "-"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--duration", type=float, default=40.0, help="seconds per run (default 40)")
+    parser.add_argument("--workers", type=int, default=2, help="parallel runs (default 2)")
+    parser.add_argument("--trace", type=Path, default=None, help="a recorded delay trace (CSV t, delay s)")
+    parser.add_argument("--ping-log", type=Path, default=None, help="a recorded ping log as the trace")
+    parser.add_argument("--ping-interval", type=float, default=1.0, help="seconds between pings (default 1)")
+    parser.add_argument("--ping-start", type=float, default=0.0, help="where in the ping log to start (s)")
+    parser.add_argument("--no-sweep", action="store_true", help="skip the tolerated-delay sweep")
+    parser.add_argument("--compute-duration", type=float, default=5.0, help="seconds of the compute runs")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    args = parser.parse_args(argv)
+    payload = measure(args)
+    emit(payload, args.json, text)
+    return 0 if payload["all_met"] else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
