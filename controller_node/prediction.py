@@ -2,7 +2,9 @@
 
 Nominal plant with a learned disturbance (eq. P1 of ``controller_node.predictor``):
 
-    J_hat th'' + B_hat th' = tau - d,    d = d0(t) + f(th')
+    J th'' + B_hat th' = tau - d,    d = d0(t) + f(th')
+
+(J as the observer has learned it, J_hat to start with; d0, f from the observer too).
 
 f is a piecewise-linear map of the velocity on a grid uniform in
 u = asinh(th' / v_s) / du (knots dense near standstill, where Stribeck friction
@@ -10,10 +12,10 @@ is steep, sparse at speed), held constant beyond its end knots; its weight at
 th' = 0 is pinned to 0 so that the offset d0 and f are distinguishable.
 
 Over a step h with tau - d held, the linear part is integrated exactly
-(exponential integrator, a = B_hat / J_hat):
+(exponential integrator, a = B_hat / J):
 
-    th'(t+h) = e^{-a h} th' + g1 (tau - d) / J_hat                       eq. (P2)
-    th(t+h)  = th + g1 th' + g2 (tau - d) / J_hat
+    th'(t+h) = e^{-a h} th' + g1 (tau - d) / J                           eq. (P2)
+    th(t+h)  = th + g1 th' + g2 (tau - d) / J
     g1 = (1 - e^{-a h}) / a,   g2 = (h - g1) / a
 
 and d is evaluated at the step's midpoint velocity (order 2). The

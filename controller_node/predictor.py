@@ -3,7 +3,7 @@
 Every torque command answers a stamped wheel sample, and the wheel reports, with
 each sample, which command is acting and its measured loop delay (sample ->
 actuation). All timing here is on the wheel's clock; no clock synchronisation.
-At sample k (stamp t_k, state x_k = [th_k, th'_k]):
+At sample k (stamp t_k; x_k = [th_k, th'_k], the observer's estimate after it):
 
 1. Timeline. Command j (answering sample j, stamp t_j, torque tau_j) acts from
    T_j = t_j + L_j: L_j measured for applied commands, L_hat (the
@@ -11,10 +11,11 @@ At sample k (stamp t_k, state x_k = [th_k, th'_k]):
    pending ones, and the new command acts at t_k + H with the horizon
    H = max(L_hat, t_k - t_oldest pending) (a stall raises it at once).
 2. Model (eq. P1), ``controller_node.prediction``:
-       J_hat th'' + B_hat th' = tau - d,   d = d0(t) + f(th')
-   with d learned by the disturbance observer (eqs. P3-P4,
-   ``controller_node.disturbance_observer``) from the measured motion and the
-   applied-torque timeline.
+       J th'' + B_hat th' = tau - d,   d = d0(t) + f(th')
+   with J, d0, its rate and the friction map f learned by the disturbance
+   observer, an EKF of the plant augmented with them (eqs. P3-P4,
+   ``controller_node.disturbance_observer``), from the raw sensor reading and
+   the applied-torque timeline; it is also the state estimator x_k.
 3. Prediction (eq. P2): x_hat(t_k + H) by integrating eq. (P1) from x_k over
    [t_k, t_k + H] under the torques already sent (the ZOH schedule of 1.),
    d0 extrapolated on its rate, f at the predicted velocity.
@@ -42,7 +43,7 @@ a conservative mode (``mode`` 1; ``status()`` says why) and returns only after
 base law's high-gain feedback by the model's feedforward with a low-gain
 feedback (``fallback_bandwidth_rad_s`` w_f, critically damped), eq. (P6):
 
-    tau = J_hat th^d_hat'' + B_hat th^d_hat' + d0 + f(th^d_hat') - J_hat w_f^2 (e_hat + 2 e_hat' / w_f)
+    tau = J th^d_hat'' + B_hat th^d_hat' + d0(t_k + H) + f(th^d_hat') - J w_f^2 (e_hat + 2 e_hat' / w_f)
 
 with e_hat = th_hat - th^d_hat at the predicted instant: most of the torque no
 longer depends on the prediction's timing, and the rest is too slow (w_f * the
@@ -50,6 +51,9 @@ timing error << 1) to turn a timing error into an oscillation. It gives up
 precision, not the wheel. A prediction that is not finite restarts the
 observer from the sample (counted in ``prediction_resets``).
 Without a sample record (``Measurement.sample`` None) the law is its base law.
+The hot-path equations are functions of floats and arrays
+(``controller_node.prediction``; the observer's on its two arrays z, P), so a
+move to numba (issue 12) is mechanical.
 """
 
 from __future__ import annotations

@@ -36,11 +36,15 @@ COMMANDS: dict[str, list[str]] = {
     "gain": [*RUN, "--gain", "lambda_=50"],
     "lost": [*RUN, "--controller", "pid", "--delay", "const:0.05"],
     "through_loss": [*RUN, "--controller", "pid", "--delay", "const:0.05", "--through-loss"],
+    "predictor": [*RUN, "--controller", "predictor", "--delay", "const:0.1", "--plant-inertia", "0.168"],
+    "playout": [*RUN, "--controller", "pid", "--delay", "jitter:0.001:0.004", "--playout-delay", "0.005"],
     "bad_delay": [*RUN, "--delay", "bogus"],
     "bad_controller": [*RUN, "--controller", "nope"],
     "bad_amplitude": [*RUN, "--amplitude", "x"],
     "bad_gain_form": [*RUN, "--gain", "lambda_"],
     "bad_gain_name": [*RUN, "--gain", "nope=1"],
+    "bad_plant": [*RUN, "--plant-damping", "-0.8"],
+    "bad_base": [*RUN, "--controller", "predictor", "--gain", "base=nope"],
     "bound": ["bound", "--json"],
     "bad_q": ["bound", "--Q", "1,2"],
     "ch2": ["sim", "thesis-ch2", "--json", "--no-figures", "--duration", "3"],
@@ -48,7 +52,16 @@ COMMANDS: dict[str, list[str]] = {
     "ch2_figures": ["sim", "thesis-ch2", "--json", "--duration", "1", "--figures", "{tmp}/ch2"],
     "ch3_figures": ["sim", "thesis-ch3", "--json", "--duration", "1", "--figures", "{tmp}/ch3"],
 }
-BAD = ["bad_delay", "bad_controller", "bad_amplitude", "bad_gain_form", "bad_gain_name", "bad_q"]
+BAD = [
+    "bad_delay",
+    "bad_controller",
+    "bad_amplitude",
+    "bad_gain_form",
+    "bad_gain_name",
+    "bad_q",
+    "bad_plant",
+    "bad_base",
+]
 
 
 def sbw(args: list[str]) -> subprocess.CompletedProcess[str]:
@@ -108,6 +121,8 @@ def test_run_stops_where_the_wheel_is_lost_unless_told_to_run_through(cli):
         ("delay_const", "delay", "const:0.005"),
         ("torque_limit", "torque_limit_nm", 20.0),
         ("gain", "gains", {"lambda_": "50"}),
+        ("predictor", "plant_inertia_kgm2", 0.168),
+        ("playout", "playout_delay_s", 0.005),
     ],
 )
 def test_run_options_work(cli, key, field, value):
@@ -145,6 +160,14 @@ def test_bad_argument_messages_name_the_problem(cli):
     assert "NAME=VALUE" in cli["bad_gain_form"].stderr
     assert "unknown parameter" in cli["bad_gain_name"].stderr
     assert "--Q" in cli["bad_q"].stderr
+    assert "damping" in cli["bad_plant"].stderr
+    assert "unknown base law 'nope'" in cli["bad_base"].stderr
+
+
+def test_predictor_run_reports_its_horizon_and_mode(cli):
+    p = payload(cli["predictor"])
+    assert p["controller"] == "predictor" and p["conditions"]["plant_damping_nms"] == 0.8
+    assert abs(p["final_gains"]["horizon_ms"] - 100.0) < 1e-6 and p["final_gains"]["mode"] == 0.0
 
 
 # --- bound -----------------------------------------------------------------------------------------
