@@ -18,7 +18,8 @@ Targets (issue 9):
      300 ms, not lost at 400, 500, 600 ms;
   2. round trip, the sensor path delayed as much as the command path: <= 2 deg
      at 150 ms each way;
-  3. jitter 80-120 ms (uniform per packet, latest value wins) and a delay
+  3. jitter 80-120 ms (uniform per packet, latest value wins; and through an
+     order-preserving channel, as the live ``netdelay`` relay does) and a delay
      trace: <= 2 deg. The trace is ``--trace FILE`` (CSV t, delay s) or
      ``--ping-log FILE`` (a ``ping`` log: each reply's RTT as the loop delay
      at its icmp_seq x ``--ping-interval`` s, from ``--ping-start`` s); without
@@ -213,11 +214,19 @@ def target_cases(duration_s: float, trace: Path) -> list[Case]:
         Case("jitter / trace", "jitter 80-120 ms", conditions=replace(c, delay="jitter:0.08:0.12"), max_rms_deg=2.0),
         Case(
             "jitter / trace",
+            "jitter 80-120 ms, ordered (relay)",
+            conditions=replace(c, delay="jitter:0.08:0.12", ordered_network=True),
+            max_rms_deg=2.0,
+        ),
+        Case(
+            "jitter / trace",
             "jitter 80-120 ms, play-out 125 ms",
             conditions=replace(c, delay="jitter:0.08:0.12", playout_delay_s=0.125),
         ),
         Case("jitter / trace", "trace", conditions=replace(c, delay=f"trace:{trace}"), max_rms_deg=2.0),
-        Case("encoder + Kalman", "179 ms", conditions=replace(c, delay="const:0.179", encoder=True), max_rms_deg=3.0),
+        Case(
+            "encoder + Kalman", "179 ms", conditions=replace(c, delay="const:0.179", sensor="encoder"), max_rms_deg=3.0
+        ),
     ]
     for j_sign in (+1, -1):
         for b_sign in (+1, -1):
@@ -281,9 +290,9 @@ def tolerated(rows: list[dict[str, Any]]) -> dict[str, float]:
 
 def compute_per_sample(delay_s: float, seconds: float) -> dict[str, float]:
     """p50/p99 of one law step (us) in a closed loop under a constant delay: the predictor and PID, same loop."""
+    from foundation.delay import ConstantDelay
     from handwheel_node.profiles import Sine
     from sim.closed_loop import ClosedLoop, SimConfig, simulate
-    from sim.delay import ConstantDelay
     from wheel_node.plant import SbwPlant
 
     out: dict[str, float] = {}

@@ -364,3 +364,24 @@ def test_controller_core_hands_the_law_the_wheel_sample():
     assert (sample.seq, sample.stamp_s, sample.sensor_angle) == (7, 5.0, 0.25)
     assert (sample.applied_sample_seq, sample.applied_loop_delay_s, sample.engaged) == (5, 0.012, False)
     assert math.isnan(sample.sensor_velocity) and math.isnan(sample.age_s)
+
+
+def test_controller_core_reports_a_delay_beyond_range_in_the_law_status():
+    """The node's status detail is ``law.status()``: fed a wheel that applies each command 1.3 s after its
+    sample (beyond the law's 1 s), the core's law says so and runs its conservative mode."""
+    core = ControllerCore("predictor")
+    core.on_reference(HandwheelCommand(seq=1, stamp_ns=1, angle_rad=0.0), 1)
+    lag = 1300  # samples of 1 ms
+    for k in range(1, 1600):
+        applied = k - lag if k > lag else 0
+        state = WheelState(
+            seq=k,
+            stamp_ns=k * 1_000_000,
+            measured_angle_rad=0.0,
+            applied_sample_seq=applied,
+            loop_delay_s=1.3 if applied else 0.0,
+            watchdog="engaged",
+        )
+        assert core.on_state(state, k * 1_000_000 + 100_000) is not None
+    assert core.law.gains()["mode"] == 1.0
+    assert "delay 1300 ms beyond 1000 ms" in core.law.status()

@@ -53,7 +53,7 @@ CASES = {
     "jitter 80-120 ms": (replace(BASE, delay="jitter:0.08:0.12"), 0.5),
     "J, B -20 % at 179 ms": (replace(BASE, delay="const:0.179", plant_inertia_kgm2=0.112, plant_damping_nms=0.64), 0.5),
     "J, B +20 % at 179 ms": (replace(BASE, delay="const:0.179", plant_inertia_kgm2=0.168, plant_damping_nms=0.96), 0.5),
-    "encoder + Kalman at 179 ms": (replace(BASE, delay="const:0.179", encoder=True), 1.5),
+    "encoder + Kalman at 179 ms": (replace(BASE, delay="const:0.179", sensor="encoder"), 1.5),
 }
 
 
@@ -90,12 +90,16 @@ def test_without_delay_the_predictor_is_as_good_as_its_base_law():
 
 
 def test_playout_buffer_turns_jitter_into_a_constant_loop_delay():
-    outcome = run(RunSpec("pid", "pid"), replace(BASE, duration_s=2.0, delay="jitter:0.02:0.06", playout_delay_s=0.07))
+    # the predictor: a law that tracks under this delay (a PID without prediction diverges within 0.5 s)
+    outcome = predictor_run(replace(BASE, duration_s=2.0, delay="jitter:0.02:0.06", playout_delay_s=0.07))
+    assert outcome.result.diverged_at_s is None
     delays = outcome.result.loop_delay_s[~np.isnan(outcome.result.loop_delay_s)]
     assert len(delays) > 1500 and np.allclose(delays, 0.07, atol=1e-9)
-    jittered = run(RunSpec("pid", "pid"), replace(BASE, duration_s=2.0, delay="jitter:0.02:0.06"))
+    jittered = predictor_run(replace(BASE, duration_s=2.0, delay="jitter:0.02:0.06"))
     spread = np.ptp(jittered.result.loop_delay_s[~np.isnan(jittered.result.loop_delay_s)])
-    assert spread > 0.02  # without the buffer the same jitter reaches the wheel
+    # without the buffer the jitter reaches the wheel (the newest-wins channel drops overtaken commands, so the
+    # applied ones span less than the 40 ms injected: ~17 ms measured)
+    assert spread > 0.01
 
 
 @pytest.mark.parametrize(
@@ -104,9 +108,9 @@ def test_playout_buffer_turns_jitter_into_a_constant_loop_delay():
 def test_beyond_its_range_the_law_says_so_and_keeps_the_wheel_bounded(delay, reason):
     conditions = replace(BASE, duration_s=15.0, delay=delay)
     law = make_controller("predictor")
+    from foundation.delay import parse_delay
     from handwheel_node.profiles import Sine
     from sim.closed_loop import ClosedLoop, SimConfig, simulate
-    from sim.delay import parse_delay
     from wheel_node.plant import SbwPlant
 
     result = simulate(
