@@ -42,7 +42,8 @@ from sim.scenarios import Conditions, RunSpec, run
 REPO = Path(__file__).resolve().parents[1]
 PROFILES = ("const:0.1", "jitter:0.08:0.12")
 TARGET_RMS_DEG = 2.0
-DEMO_TIMEOUT_S = 600.0  # starting five processes takes minutes on a saturated machine
+DEMO_TIMEOUT_S = 600.0
+START_ATTEMPTS = 3  # starting five processes takes minutes on a saturated machine
 
 
 def live(profile: str, duration_s: float) -> dict[str, Any]:
@@ -50,7 +51,10 @@ def live(profile: str, duration_s: float) -> dict[str, Any]:
     command = [sys.executable, "-m", "sbw", "demo", "--controller", "predictor", "--net-delay", profile]
     command += ["--duration", f"{duration_s:g}", "--json", "--no-console", "--port-base", str(base)]
     command += ["--relay-port-base", str(base + 20), "--vehicle", f"predlive{os.getpid()}x{uuid.uuid4().hex[:8]}"]
-    done = subprocess.run(command, cwd=REPO, capture_output=True, text=True, timeout=DEMO_TIMEOUT_S)
+    for _ in range(START_ATTEMPTS):  # a saturated machine can take longer than the demo's 30 s to close the loop
+        done = subprocess.run(command, cwd=REPO, capture_output=True, text=True, timeout=DEMO_TIMEOUT_S)
+        if "the demo did not start" not in done.stderr:
+            break
     if done.returncode != 0:
         raise RuntimeError(f"sbw demo failed ({done.returncode}): {done.stderr[-2000:]}")
     r = json.loads(done.stdout)

@@ -38,7 +38,8 @@ Targets (issue 9):
      tuned); PID beside them for reference;
   8. compute per sample: the predictor's ``step`` (its whole law) at the
      1 kHz period, p50 and p99 over a 300 ms and a 600 ms delay run, against
-     the 1 ms budget (target: p99 at most half of it), PID's beside it.
+     the 1 ms budget (target: p99 of its CPU time at most half of it; the wall
+     clock's beside it, which adds preemption), PID's beside it.
 Also reported (no target): beyond its range (1.2 s constant delay; jitter
 50-500 ms) the law says so and falls back; the run's max |th| shows the wheel
 stays bounded.
@@ -53,6 +54,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import re
 import sys
 import tempfile
@@ -289,7 +291,10 @@ def tolerated(rows: list[dict[str, Any]]) -> dict[str, float]:
 
 
 def compute_per_sample(delay_s: float, seconds: float) -> dict[str, float]:
-    """p50/p99 of one law step (us) in a closed loop under a constant delay: the predictor and PID, same loop."""
+    """p50/p99 of one law step (us) in a closed loop under a constant delay: the predictor and PID, same loop.
+
+    Two clocks: the thread's CPU time (what the step costs; the target) and the wall clock (that plus any
+    preemption: on a shared, loaded machine its p99 is the scheduler's, not the law's)."""
     from foundation.delay import ConstantDelay
     from handwheel_node.profiles import Sine
     from sim.closed_loop import ClosedLoop, SimConfig, simulate
@@ -299,18 +304,22 @@ def compute_per_sample(delay_s: float, seconds: float) -> dict[str, float]:
     for name in ("predictor", "pid"):
         law = make_controller(name, resolve_gains(name, "bandwidth20" if name == "pid" else ""))
         step = law.step
-        times: list[int] = []
+        cpu: list[int] = []
+        wall: list[int] = []
 
-        def timed(m, r, dt, step=step, times=times):  # type: ignore[no-untyped-def]
-            t0 = time.perf_counter_ns()
+        def timed(m, r, dt, step=step, cpu=cpu, wall=wall):  # type: ignore[no-untyped-def]
+            c0, w0 = time.thread_time_ns(), time.perf_counter_ns()
             out = step(m, r, dt)
-            times.append(time.perf_counter_ns() - t0)
+            wall.append(time.perf_counter_ns() - w0)
+            cpu.append(time.thread_time_ns() - c0)
             return out
 
         law.step = timed  # type: ignore[method-assign]
         simulate(ClosedLoop(SbwPlant(), law, Sine(), command_delay=ConstantDelay(delay_s)), SimConfig(seconds))
-        steady = np.array(times[int(0.2 * len(times)) :]) / 1e3
-        out[f"{name}_p50_us"], out[f"{name}_p99_us"] = (float(v) for v in np.percentile(steady, [50, 99]))
+        for clock, times in (("cpu", cpu), ("wall", wall)):
+            steady = np.array(times[int(0.2 * len(times)) :]) / 1e3
+            p50, p99 = (float(v) for v in np.percentile(steady, [50, 99]))
+            out[f"{name}_{clock}_p50_us"], out[f"{name}_{clock}_p99_us"] = p50, p99
     return out
 
 
@@ -359,9 +368,14 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
         )
     compute = {f"{ms} ms": compute_per_sample(ms / 1e3, args.compute_duration) for ms in (300, 600)}
     payload["compute_per_sample"] = compute
-    worst_p99 = max(v["predictor_p99_us"] for v in compute.values())
+    worst_p99 = max(v["predictor_cpu_p99_us"] for v in compute.values())
+    payload["load"] = os.getloadavg()
     checks.append(
-        ("compute per sample: predictor p99", f"<= {COMPUTE_BUDGET_S * 5e5:g} us", worst_p99 <= COMPUTE_BUDGET_S * 5e5)
+        (
+            "compute per sample: predictor p99 (CPU time)",
+            f"<= {COMPUTE_BUDGET_S * 5e5:g} us",
+            worst_p99 <= COMPUTE_BUDGET_S * 5e5,
+        )
     )
     payload["checks"] = [{"check": name, "target": target, "met": met} for name, target, met in checks]
     payload["all_met"] = all(met for _, _, met in checks)
@@ -390,11 +404,13 @@ def text(p: dict[str, Any]) -> str:
             lines.append(f"  {law:<14} {value * 1e3:7.0f} ms")
         t = p["tolerance_ratio"]
         lines.append(f"  ratio predictor / best thesis law ({t['best_thesis_law']}): {t['ratio']:.1f}x")
-    lines.append("compute per sample (us, p50 / p99; 1 ms budget):")
+    lines.append(f"compute per sample (us, p50 / p99, CPU time [wall]; 1 ms budget; load {p['load'][0]:.1f}):")
     for delay, v in p["compute_per_sample"].items():
         lines.append(
-            f"  {delay}: predictor {v['predictor_p50_us']:.0f} / {v['predictor_p99_us']:.0f}, "
-            f"PID {v['pid_p50_us']:.0f} / {v['pid_p99_us']:.0f}"
+            f"  {delay}: predictor {v['predictor_cpu_p50_us']:.0f} / {v['predictor_cpu_p99_us']:.0f} "
+            f"[{v['predictor_wall_p50_us']:.0f} / {v['predictor_wall_p99_us']:.0f}], "
+            f"PID {v['pid_cpu_p50_us']:.0f} / {v['pid_cpu_p99_us']:.0f} "
+            f"[{v['pid_wall_p50_us']:.0f} / {v['pid_wall_p99_us']:.0f}]"
         )
     lines.append("")
     lines += [f"{'met' if c['met'] else 'MISSED':<7}{c['check']:<60}{c['target']}" for c in p["checks"]]
