@@ -40,6 +40,11 @@ GAIN_SLIDERS: dict[str, tuple[GainSlider, ...]] = {
         GainSlider("ki", "Ki (Nm/rad s)", 0.0, 10000.0, 100.0),
         GainSlider("kd", "Kd (Nm s/rad)", 0.0, 30.0, 0.5),
     ),
+    "predictor": (
+        GainSlider("inertia_nominal_kgm2", "J hat (kg m^2)", 0.05, 0.4, 0.01),
+        GainSlider("damping_nominal_nms", "B hat (Nm s/rad)", 0.0, 2.0, 0.05),
+        GainSlider("max_delay_s", "fallback beyond (s)", 0.1, 2.0, 0.05),
+    ),
 }
 
 # The laws the console offers: label -> (controller, preset).
@@ -50,6 +55,7 @@ LAW_CHOICES: dict[str, tuple[str, str]] = {
     "ARTDC as written": ("artdc", ""),
     "AROLC tuned (ch. 3 scen. 1)": ("arolc", "tuned"),
     "PID": ("pid", ""),
+    "predictor (delay-compensating)": ("predictor", ""),
 }
 
 
@@ -131,7 +137,9 @@ def status_markdown(
     if wheel and wheel.detail:
         lines.append(f"**Wheel** {wheel.detail}")
     if controller and controller.detail:
-        lines.append(f"**Controller** {controller.detail}")
+        lines.append(
+            f"**Controller** {controller.detail}"
+        )  # a law's note (predictor fallback), a stop or a rejected selection
     refused = {
         stream: sum(node.counters.get(f"e2e.{stream}.{kind}", 0.0) for kind in REFUSED)
         for stream, node in (("torque", wheel), ("state", controller), ("handwheel", controller))

@@ -86,7 +86,7 @@ def run(args: argparse.Namespace, stop: threading.Event) -> int:
                     selection_error = ""
                 except ValueError as exc:
                     io.count_rejected(ControllerSelection.SCHEMA)
-                    selection_error = str(exc)
+                    selection_error = f"rejected selection: {exc}"
             if status.due():
                 commanding = core.commanding(now)
                 p50, p99, _ = compute_us.summary()
@@ -104,6 +104,6 @@ def run(args: argparse.Namespace, stop: threading.Event) -> int:
                         **state_in.counters("state"),
                         **reference_in.counters("handwheel"),
                     },
-                    detail="; ".join(x for x in (core.stop_reason(now), selection_error) if x),
+                    detail="; ".join(x for x in (core.stop_reason(now), core.law.status(), selection_error) if x),
                 )
     return 0

@@ -60,6 +60,7 @@ def wheel_params(args: argparse.Namespace) -> WheelParams:
         recovery_hysteresis_s=args.recovery_hysteresis,
         limits=None if args.no_travel_limits else TravelLimits(args.angle_limit, args.angle_rate_limit),
         loss_of_control=None if args.no_loss_of_control else LossOfControlParams(),
+        playout_delay_s=args.playout_delay,
         **{name: value for name, value in limits.items() if value is not None},
     )
 
@@ -116,6 +117,7 @@ def run(args: argparse.Namespace, stop: threading.Event) -> int:
                         "loop_delay_p99_ms": d99 * 1e3,
                         "loop_delay_max_ms": d_max * 1e3,
                         "plant_time_s": core.plant_time_s,
+                        "playout_delay_ms": core.params.playout_delay_s * 1e3,
                         "angle_rad": core.plant.angle,
                         "torque_nm": core.actuator.torque,
                         "max_command_age_ms": core.params.max_command_age_s * 1e3,
