@@ -107,8 +107,14 @@ def band_excess(measured: tuple[float, float], reference: tuple[float, float]) -
     return max(abs(m / r - 1.0) for m, r in zip(measured, reference, strict=True)) / BAND
 
 
+# Laws beyond the thesis whose equations are checked part by part instead of by a second implementation of the
+# whole loop: the predictor's prediction (eq. P2) against the plant on known torques, its EKF (eqs. P3-P4)
+# against the dense matrix form, its base law here (pid/bandwidth20 is the PID's pole placement).
+CHECKED_ELSEWHERE = {"predictor": "tests/test_predictor.py"}
+
+
 def test_every_law_has_a_reference():
-    assert {c for c, _ in REFERENCE_LAWS} == set(NAMES)
+    assert {c for c, _ in REFERENCE_LAWS} | set(CHECKED_ELSEWHERE) == set(NAMES)
 
 
 @pytest.mark.parametrize(("controller", "preset"), list(REFERENCE_LAWS), ids=lambda x: x or "as written")
