@@ -32,14 +32,14 @@ import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from typing import TextIO
 
 import numpy as np
 
 from foundation.messages import WheelState
 from sim.closed_loop import SimConfig
-from sim.sweep import SweepCase, SweepRow, law_label, tolerated_delays
+from sim.sweep import SweepCase, SweepRow, json_number, law_label, tolerated_delays
 
 # Brackets every law's edge with the offline sweep at this window (encoder feedback, const): the
 # chapter-2 law fails between 2 and 5 ms, PID between 10 and 15, the tuned ARTDC between 15 and 20,
@@ -75,10 +75,6 @@ class LiveSweepRow(SweepRow):
     @property
     def passes(self) -> bool:
         return self.complete and SweepRow.passes.fget(self)  # type: ignore[attr-defined]
-
-    def as_dict(self) -> dict[str, object]:
-        """JSON-safe: a metric that was not measured (nan) is null."""
-        return {k: None if isinstance(v, float) and not math.isfinite(v) else v for k, v in asdict(self).items()}
 
 
 @dataclass(frozen=True, slots=True)
@@ -311,8 +307,8 @@ def gaps(live: Sequence[SweepRow], offline: Sequence[SweepRow]) -> dict[str, dic
             points.append(
                 {
                     "delay_s": r.delay_s,
-                    "live_rms_error_deg": r.rms_error_deg,
-                    "offline_rms_error_deg": o.rms_error_deg,
+                    "live_rms_error_deg": json_number(r.rms_error_deg),
+                    "offline_rms_error_deg": json_number(o.rms_error_deg),
                     "rms_gap_deg": r.rms_error_deg - o.rms_error_deg if held else None,  # both held: comparable
                     "live_lost": r.lost,
                     "offline_lost": o.lost,

@@ -26,6 +26,7 @@ swept delay fails: the law does not track this plant at all within the rule.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass
 from typing import Literal
@@ -135,7 +136,13 @@ class SweepRow:
         return not self.lost and self.rms_error_deg <= TOLERANCE_DEG
 
     def as_dict(self) -> dict[str, object]:
-        return asdict(self)
+        """JSON-safe: a metric that was not measured (nan) is null."""
+        return {k: json_number(v) for k, v in asdict(self).items()}
+
+
+def json_number(value: object) -> object:
+    """A non-finite float (a metric not measured) as None, which JSON can hold; anything else as it is."""
+    return None if isinstance(value, float) and not math.isfinite(value) else value
 
 
 def sweep_cases(laws: Iterable[str], delays_s: Iterable[float], conditions: SweepConditions) -> list[SweepCase]:
