@@ -54,6 +54,9 @@ WALL_SLACK_S = 20.0
 ENGAGE_TIMEOUT_S = 180.0  # Python, numpy and Zenoh in four processes: minutes on a machine starved by others' loops
 PORTS_PER_RUN = 8  # the nodes' 4 ports, then the relays' 4 (p2p)
 POLL_S = 0.1
+# A run whose wheel spends more than this share of its samples in the watchdog's fault (no valid command: the
+# law's output was not finite, or the commands stopped) did not hold the wheel, whatever its small error says.
+OPEN_LOOP_FRACTION = 0.5
 # This process watches each run at SCHED_FIFO below the nodes' 50 (the demo's --rt-priority): on a machine whose
 # real-time loops take the CPUs, a normal process may not run for minutes, and a lost wheel would go unnoticed.
 WATCHER_RT_PRIORITY = 40
@@ -142,7 +145,8 @@ def run_live_case(
 
 
 def _watch(demo: object, settings: LiveSettings, stop: threading.Event) -> tuple[list[WheelState], bool]:
-    """Engaged samples up to the window's end or the loss; True if either was reached within the wall bound."""
+    """Samples since engaging (engaged, and in the watchdog's fault) up to the window's end or the loss; True if
+    either was reached within the wall bound."""
     observer, group = demo.observer, demo.group  # type: ignore[attr-defined]
     config = SimConfig()
     loss_rad = math.radians(config.loss_error_deg)
@@ -151,21 +155,25 @@ def _watch(demo: object, settings: LiveSettings, stop: threading.Event) -> tuple
     while not stop.is_set() and time.monotonic() < deadline and not group.exited():
         new, cursor = observer.states_since(cursor)
         for s in new:
-            if s.watchdog != "engaged" or s.plant_time_s > settings.window_s:
-                if s.plant_time_s > settings.window_s:
-                    return states, True
+            if s.plant_time_s > settings.window_s:
+                return states, True
+            if s.watchdog == "waiting":
                 continue
             states.append(s)
+            if s.watchdog != "engaged":
+                continue
             if abs(s.tracking_error_rad) > loss_rad or abs(s.true_velocity_rad_s) > config.divergence_velocity_rad_s:
                 return states, True
         time.sleep(POLL_S)
     return states, False
 
 
-def _row(case: SweepCase, states: list[WheelState], complete: bool, before: object, after: object) -> LiveSweepRow:
+def _row(case: SweepCase, samples: list[WheelState], complete: bool, before: object, after: object) -> LiveSweepRow:
     from sbw.evaluation import counter_delta, deadline_miss_ratio, live_run
 
     config = SimConfig()
+    faults = [s.plant_time_s for s in samples if s.watchdog == "fault"]
+    states = [s for s in samples if s.watchdog == "engaged"]
     run = live_run(states)
     lost_at, reason = None, None
     if run.samples:
@@ -178,6 +186,9 @@ def _row(case: SweepCase, states: list[WheelState], complete: bool, before: obje
     fast = [s.plant_time_s for s in states if abs(s.true_velocity_rad_s) > config.divergence_velocity_rad_s]
     if fast and (lost_at is None or fast[0] < lost_at):
         lost_at, reason = fast[0], f"|th'| beyond {config.divergence_velocity_rad_s:g} rad/s"
+    if len(faults) > OPEN_LOOP_FRACTION * len(samples) and (lost_at is None or faults[0] < lost_at):
+        lost_at = faults[0]
+        reason = f"the loop was open (watchdog fault, no valid command) for {len(faults)} of {len(samples)} samples"
     end = lost_at if lost_at is not None else math.inf
     keep = run.sample_time_s <= end
     error_deg = np.degrees(run.tracking_error_rad[keep])

@@ -82,6 +82,15 @@ def test_an_incomplete_window_does_not_pass_even_when_small():
     assert live_sweep._row(CASE, [], True, None, None).complete is False  # no sample at all: nothing measured
 
 
+def test_a_run_whose_loop_was_open_most_of_the_time_lost_the_wheel():
+    samples = states([2.0] * 100)
+    samples += [WheelState(seq=101 + k, stamp_ns=1, plant_time_s=0.1 + k * 1e-3, watchdog="fault") for k in range(200)]
+    row = live_sweep._row(CASE, samples, True, None, None)
+    assert row.lost and "open" in row.lost_reason and row.lost_at_s == pytest.approx(0.1) and not row.passes
+    few = live_sweep._row(CASE, [*states([2.0] * 100), *samples[100:110]], True, None, None)
+    assert not few.lost  # a trip or two on a loaded machine is not a loss
+
+
 def test_samples_before_the_wheel_engages_are_not_measured():
     row = live_sweep._row(
         CASE,
