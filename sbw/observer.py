@@ -81,7 +81,7 @@ class Observer:
         states = []
         for payload in payloads:
             try:
-                states.append(WheelState.decode(payload))
+                states.append(unprotect(WheelState, payload, self._state_id))
             except MessageError:
                 continue
         return states, cursor + len(payloads)
