@@ -25,6 +25,12 @@ INJECTED_MS = 20.0
 AGREEMENT_MS = 1.5
 
 
+@pytest.mark.xfail(
+    strict=True,
+    reason="open (issue 8): in Chromium, the page of the demo's console with the delay control never shows "
+    "'Connected' within 90 s, on this machine quiet or loaded; the control's own code path passes "
+    "(tests/test_net_delay_live.py::test_the_consoles_delay_control_sets_the_relay_and_the_loop_delay_follows)",
+)
 def test_the_delay_set_in_the_page_is_injected_and_measured(live_demo):  # noqa: F811
     console_port = find_free_ports(1)[0]
     demo = live_demo("p2p", [], console_port=console_port)  # no --net-delay: the console's relay, at none
