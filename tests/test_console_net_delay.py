@@ -26,10 +26,10 @@ AGREEMENT_MS = 1.5
 
 
 @pytest.mark.xfail(
-    strict=True,
-    reason="open (issue 8): in Chromium, the page of the demo's console with the delay control never shows "
-    "'Connected' within 90 s, on this machine quiet or loaded; the control's own code path passes "
-    "(tests/test_net_delay_live.py::test_the_consoles_delay_control_sets_the_relay_and_the_loop_delay_follows)",
+    strict=False,
+    reason="open (issue 8): on this 2-core machine the page of the full demo's console (1 kHz loop, relay, software "
+    "WebGL) showed 'Connected' only after 94 s, past the driver's 90 s (quiet machine; the console alone connects "
+    "in seconds); the control's own code path passes in tests/test_net_delay_live.py",
 )
 def test_the_delay_set_in_the_page_is_injected_and_measured(live_demo):  # noqa: F811
     console_port = find_free_ports(1)[0]
