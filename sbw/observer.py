@@ -78,12 +78,7 @@ class Observer:
         the cursor for the next call: a watcher polls without decoding the whole run again (malformed ones
         are skipped here and counted by ``snapshot``)."""
         payloads = self._states[cursor:]
-        states = []
-        for payload in payloads:
-            try:
-                states.append(unprotect(WheelState, payload, self._state_id))
-            except MessageError:
-                continue
+        states = self._decoded_states(payloads)
         return states, cursor + len(payloads)
 
     def latest_state(self) -> WheelState | None:
@@ -96,13 +91,17 @@ class Observer:
 
     def recent_states(self, count: int) -> list[WheelState]:
         """The newest ``count`` wheel samples received (decoded now; damaged ones left out)."""
-        out = []
-        for payload in self._states[-count:]:
+        return self._decoded_states(self._states[-count:])
+
+    def _decoded_states(self, payloads: list[bytes]) -> list[WheelState]:
+        """Wheel samples through the E2E check, damaged ones left out (``snapshot`` counts them)."""
+        states = []
+        for payload in payloads:
             try:
-                out.append(unprotect(WheelState, payload, self._state_id))
+                states.append(unprotect(WheelState, payload, self._state_id))
             except MessageError:
                 continue
-        return out
+        return states
 
     def status(self, node: str) -> NodeStatus | None:
         with self._lock:
