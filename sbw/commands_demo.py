@@ -89,6 +89,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run_demo(args: argparse.Namespace) -> int:
+    import sbw.evaluation  # noqa: F401 (imported now: ~1 s, which must not delay the window past the engagement)
     from foundation.runtime import stop_on_signals
     from sbw.demo_cluster import plan_demo, running_demo
 
@@ -147,9 +148,13 @@ def _measure(args: argparse.Namespace, observer: Any, stop: threading.Event) -> 
     after = observer.status("wheel")
     snap = observer.snapshot()
     controller = snap.status["controller"].state if "controller" in snap.status else args.controller
-    result: dict[str, Any] = live_run(engaged(snap.states)).summary(controller)
     if after is None:
         raise UsageError(f"no wheel status in {args.duration:g} s of measurement: no deadline ratios")
+    run = live_run(engaged(snap.states))
+    if run.samples == 0 and after.state in SAFE_STATES:
+        why = _why_safe(after)
+        raise UsageError(f"the wheel went to its safe state ({why}) before any command of the window was applied")
+    result: dict[str, Any] = run.summary(controller)
     result["deadline_miss_ratio"] = deadline_miss_ratio(before, after)  # wheel-local: its tick late
     result["e2e_deadline_miss_ratio"] = e2e_deadline_miss_ratio(before, after)  # command not applied by the next
     result["topology"] = args.topology
@@ -162,6 +167,16 @@ def _measure(args: argparse.Namespace, observer: Any, stop: threading.Event) -> 
     }
     result["interrupted"] = stop.is_set()
     return result
+
+
+SAFE_STATES = ("tripped", "fault")
+
+
+def _why_safe(wheel: Any) -> str:
+    """The wheel's safe state and the trips its counters name, e.g. "tripped: tracking_error"."""
+    causes = [name.removeprefix("trips_") for name, n in wheel.counters.items() if name.startswith("trips_") and n]
+    causes += ["watchdog"] * bool(wheel.counters.get("watchdog_trips"))
+    return f"{wheel.state}: {', '.join(causes) or 'no cause counted'}"
 
 
 def _live(observer: Any, group: Any, stop: threading.Event) -> None:

@@ -261,3 +261,16 @@ def test_demo_bad_arguments(bad, ports, demo_runner):
     assert "error" in lines[0] and "Traceback" not in demo.stderr
     assert demo.stdout == ""
     assert not child_pids(demo.stderr), "children started before the arguments were checked"
+
+
+def test_a_window_the_wheel_spent_in_its_safe_state_is_reported_with_the_trips_that_put_it_there():
+    from foundation.messages import NodeStatus
+    from sbw.commands_demo import _why_safe
+
+    def wheel(state: str, **counters: float) -> NodeStatus:
+        return NodeStatus(seq=1, stamp_ns=1, node="wheel", state=state, counters=counters)
+
+    tracking = wheel("tripped", trips_tracking_error=1.0, trips_overspeed=0.0, watchdog_trips=0.0, commands_applied=9.0)
+    assert _why_safe(tracking) == "tripped: tracking_error"
+    assert _why_safe(wheel("fault", trips_overspeed=0.0, watchdog_trips=2.0)) == "fault: watchdog"
+    assert _why_safe(wheel("fault")) == "fault: no cause counted"

@@ -370,7 +370,8 @@ def test_routed_relays_delay_the_command_sensor_and_reference_links(live_demo):
 @pytest.mark.zenoh
 def test_demo_json_states_the_injected_profiles_and_the_wheel_limits(ports, demo_runner):  # noqa: F811
     """300 ms on the command path: the demo sizes the wheel's limits so it applies those commands (the PID
-    loses the wheel at this delay, offline and live; the loop delay it measures is valid all the same)."""
+    loses the wheel at this delay, offline and live, and the wheel trips on its tracking error ~1.4 s after
+    engaging; the window starts at the engagement, so the loop delay it measures before is valid all the same)."""
     relay_base = find_free_ports(4)[0]
     args = ["--duration", "2", "--json", "--no-console", "--port-base", str(ports.base), "--vehicle", unique_vehicle()]
     args += ["--relay-port-base", str(relay_base), *LAW, "--net-delay", "const:0.3", "--sensor-net-delay", "none"]
