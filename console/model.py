@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from controller_node.delay_bound import DelayBoundParams, delay_bounds
+from foundation.e2e import E2E_CLASSES
 from foundation.messages import NodeStatus, WheelState
 
 
@@ -39,6 +40,11 @@ GAIN_SLIDERS: dict[str, tuple[GainSlider, ...]] = {
         GainSlider("ki", "Ki (Nm/rad s)", 0.0, 10000.0, 100.0),
         GainSlider("kd", "Kd (Nm s/rad)", 0.0, 30.0, 0.5),
     ),
+    "predictor": (
+        GainSlider("inertia_nominal_kgm2", "J hat (kg m^2)", 0.05, 0.4, 0.01),
+        GainSlider("damping_nominal_nms", "B hat (Nm s/rad)", 0.0, 2.0, 0.05),
+        GainSlider("max_delay_s", "fallback beyond (s)", 0.1, 2.0, 0.05),
+    ),
 }
 
 # The laws the console offers: label -> (controller, preset).
@@ -49,6 +55,7 @@ LAW_CHOICES: dict[str, tuple[str, str]] = {
     "ARTDC as written": ("artdc", ""),
     "AROLC tuned (ch. 3 scen. 1)": ("arolc", "tuned"),
     "PID": ("pid", ""),
+    "predictor (delay-compensating)": ("predictor", ""),
 }
 
 
@@ -101,6 +108,11 @@ def artdc_bound_ms(gains: Mapping[str, object]) -> float:
     return delay_bounds(params).artdc_max_delay_s * 1e3
 
 
+def _percent(metrics: Mapping[str, float], name: str) -> str:
+    """A ratio metric as a percentage; '-' until the node reports it (never a made-up 0 %)."""
+    return f"{100 * metrics[name]:.2f} %" if name in metrics else "-"
+
+
 def status_markdown(
     alive: set[str], status: dict[str, NodeStatus], state: WheelState | None, bound_ms: float, injected: str = ""
 ) -> str:
@@ -115,12 +127,27 @@ def status_markdown(
     lines = [
         "**Nodes** " + " · ".join(mark(n) for n in ("wheel", "controller", "handwheel")),
         f"**Watchdog** {state.watchdog if state else '?'} · **law** {controller.state if controller else '?'}",
-        f"**Loop** {m.get('rate_hz', 0.0):.0f} Hz · misses {100 * m.get('deadline_miss_ratio', 0.0):.2f} %",
+        f"**Loop** {m.get('rate_hz', 0.0):.0f} Hz · misses {_percent(m, 'deadline_miss_ratio')} wheel, "
+        f"{_percent(m, 'e2e_deadline_miss_ratio')} end-to-end",
         f"**Injected delay** {injected or 'none'}",
         f"**Loop delay** p50 {m.get('loop_delay_p50_ms', 0.0):.2f} ms · p99 {m.get('loop_delay_p99_ms', 0.0):.2f} ms"
         f" · **ARTDC bound** (Lemma 3.3) {bound_ms:.3g} ms"
         + (" · exceeded" if m.get("loop_delay_p99_ms", 0.0) > bound_ms else " · within"),
     ]
+    if wheel and wheel.detail:
+        lines.append(f"**Wheel** {wheel.detail}")
     if controller and controller.detail:
-        lines.append(f"**Rejected selection** {controller.detail}")
+        lines.append(
+            f"**Controller** {controller.detail}"
+        )  # a law's note (predictor fallback), a stop or a rejected selection
+    refused = {
+        stream: sum(node.counters.get(f"e2e.{stream}.{kind}", 0.0) for kind in REFUSED)
+        for stream, node in (("torque", wheel), ("state", controller), ("handwheel", controller))
+        if node is not None
+    }
+    if any(refused.values()):
+        lines.append("**E2E refused** " + " · ".join(f"{k} {v:.0f}" for k, v in refused.items()))
     return "  \n".join(lines)
+
+
+REFUSED = frozenset(E2E_CLASSES) - {"ok"}

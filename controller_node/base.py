@@ -121,6 +121,10 @@ class ControlLaw(ABC):
             float(dt),
         )
 
+    def status(self) -> str:
+        """A short note on the law's condition for the node's status ("" when all is normal)."""
+        return ""
+
     def step(self, measurement: Measurement, reference: Reference, dt: float) -> ControlOutput:
         torque, surface = self._law(measurement, reference, dt)
         torque, saturated = limit_torque(torque, self.torque_limit)

@@ -1,4 +1,4 @@
-"""The sbw command line: simulation, delay bounds, nodes, router, delay relays, the demo and recordings.
+"""The sbw command line: simulation, sweeps, delay bounds, nodes, router, delay relays, re-arm, demo and recordings.
 
 Every command takes ``--json`` (one JSON object on stdout; progress and logs on
 stderr). A bad argument is one line on stderr and exit status 2, never a trace.
@@ -16,6 +16,7 @@ from sbw import (
     commands_netdelay,
     commands_nodes,
     commands_record,
+    commands_safety,
     commands_secure,
     commands_sim,
     commands_sweep,
@@ -29,6 +30,7 @@ COMMAND_MODULES = (
     commands_sweep,
     commands_bound,
     commands_nodes,
+    commands_safety,
     commands_netdelay,
     commands_demo,
     commands_secure,

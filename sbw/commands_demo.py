@@ -32,13 +32,21 @@ from typing import Any
 
 from foundation.delay_grammar import DELAY_HELP
 from sbw.cli_common import UsageError, emit
-from sbw.commands_nodes import CONTROLLERS, PROFILE_HELP, add_gain_arg, add_rt_priority_arg
+from sbw.commands_nodes import (
+    CONTROLLERS,
+    PROFILE_HELP,
+    add_estimator_arg,
+    add_gain_arg,
+    add_playout_arg,
+    add_rt_priority_arg,
+)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("demo", help="run the three nodes over Zenoh on this machine (the main job)")
     p.add_argument("--controller", choices=CONTROLLERS, default="adaptive", help="control law (default adaptive)")
     add_gain_arg(p)
+    add_estimator_arg(p)
     p.add_argument("--profile", default="sine", help=PROFILE_HELP)
     p.add_argument("--topology", choices=("p2p", "routed"), default=None, help="p2p mesh (default) or via a router")
     p.add_argument("--secure", action="store_true", help="routed, mutual TLS, passwords, access control (test CA)")
@@ -48,6 +56,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--no-actuator-limits", action="store_true", help="no torque or rate limit at the wheel (thesis conditions)"
     )
+    add_playout_arg(p)
     p.add_argument("--port-base", type=int, default=7451, help="first of the nodes' loopback ports (default 7451)")
     p.add_argument("--router-port", type=int, default=7447, help="router port for --topology routed (default 7447)")
     p.add_argument("--vehicle", default="demo", help="vehicle name (keys under sbw/<vehicle>/)")
@@ -80,6 +89,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run_demo(args: argparse.Namespace) -> int:
+    import sbw.evaluation  # noqa: F401 (imported now: ~1 s, which must not delay the window past the engagement)
     from foundation.runtime import stop_on_signals
     from sbw.demo_cluster import plan_demo, running_demo
 
@@ -130,7 +140,7 @@ def _supervise(args: argparse.Namespace, demo: Any, stop: threading.Event) -> di
 
 
 def _measure(args: argparse.Namespace, observer: Any, stop: threading.Event) -> dict[str, Any]:
-    from sbw.evaluation import deadline_miss_ratio, engaged, live_run
+    from sbw.evaluation import deadline_miss_ratio, e2e_deadline_miss_ratio, engaged, live_run
 
     before = observer.status("wheel")
     observer.clear()
@@ -138,8 +148,15 @@ def _measure(args: argparse.Namespace, observer: Any, stop: threading.Event) -> 
     after = observer.status("wheel")
     snap = observer.snapshot()
     controller = snap.status["controller"].state if "controller" in snap.status else args.controller
-    result: dict[str, Any] = live_run(engaged(snap.states)).summary(controller)
-    result["deadline_miss_ratio"] = None if after is None else deadline_miss_ratio(before, after)
+    if after is None:
+        raise UsageError(f"no wheel status in {args.duration:g} s of measurement: no deadline ratios")
+    run = live_run(engaged(snap.states))
+    if run.samples == 0 and after.state in SAFE_STATES:
+        why = _why_safe(after)
+        raise UsageError(f"the wheel went to its safe state ({why}) before any command of the window was applied")
+    result: dict[str, Any] = run.summary(controller)
+    result["deadline_miss_ratio"] = deadline_miss_ratio(before, after)  # wheel-local: its tick late
+    result["e2e_deadline_miss_ratio"] = e2e_deadline_miss_ratio(before, after)  # command not applied by the next
     result["topology"] = args.topology
     result["secure"] = args.secure
     result["duration_s"] = args.duration
@@ -150,6 +167,16 @@ def _measure(args: argparse.Namespace, observer: Any, stop: threading.Event) -> 
     }
     result["interrupted"] = stop.is_set()
     return result
+
+
+SAFE_STATES = ("tripped", "fault")
+
+
+def _why_safe(wheel: Any) -> str:
+    """The wheel's safe state and the trips its counters name, e.g. "tripped: tracking_error"."""
+    causes = [name.removeprefix("trips_") for name, n in wheel.counters.items() if name.startswith("trips_") and n]
+    causes += ["watchdog"] * bool(wheel.counters.get("watchdog_trips"))
+    return f"{wheel.state}: {', '.join(causes) or 'no cause counted'}"
 
 
 def _live(observer: Any, group: Any, stop: threading.Event) -> None:
@@ -174,7 +201,7 @@ def _live(observer: Any, group: Any, stop: threading.Event) -> None:
             f"t={wheel.metrics.get('plant_time_s', 0.0) if wheel else 0.0:7.1f}s  "
             f"{s['controller']:<8} RMS err {s['rms_error_deg']:6.3f} deg  max {s['max_error_deg']:6.3f}  "
             f"tau {s['rms_torque_nm']:6.2f} Nm  delay p50 {delay['p50'] or 0:5.2f} ms  "
-            f"misses {100 * (wheel.metrics.get('deadline_miss_ratio', 0.0) if wheel else 0.0):5.2f}%  "
+            f"misses {_percent(wheel, 'deadline_miss_ratio')} (e2e {_percent(wheel, 'e2e_deadline_miss_ratio')})  "
             f"wheel {wheel.state if wheel else '?'}  alive {','.join(sorted(snap.alive))}",
             flush=True,
         )
@@ -189,7 +216,8 @@ def _text(r: dict[str, Any]) -> str:
         f"RMS error {r['rms_error_deg']:.3f} deg (max {r['max_error_deg']:.3f}), "
         f"RMS torque {r['rms_torque_nm']:.3f} Nm\n"
         f"loop delay p50 {d['p50']:.3f} ms, p99 {d['p99']:.3f} ms, max {d['max']:.3f} ms; "
-        f"deadline misses {100 * (r['deadline_miss_ratio'] or 0):.3f} %"
+        f"deadline misses: wheel-local {100 * r['deadline_miss_ratio']:.3f} %, "
+        f"end-to-end {100 * r['e2e_deadline_miss_ratio']:.3f} %"
         + ("\ninjected: " + ", ".join(f"{k} {v}" for k, v in injected.items()) if injected else "")
     )
 
@@ -201,3 +229,9 @@ def demo_args(argv: list[str]) -> argparse.Namespace:
     parser = OneLineParser(prog="sbw")
     register(parser.add_subparsers(dest="command", parser_class=OneLineParser))
     return parser.parse_args(["demo", *argv])
+
+
+def _percent(status: Any, metric: str) -> str:
+    """A ratio from a node's status as a percentage, '-' when the status or the metric is missing."""
+    value = status.metrics.get(metric) if status else None
+    return "-" if value is None else f"{100 * value:.2f}%"

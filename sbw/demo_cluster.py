@@ -36,6 +36,10 @@ RECORDER_START_S = 60.0  # the recorder's own start-up (imports, session) on a l
 RECORDER_STOP_S = 60.0  # it writes what it has queued (a backlog on a loaded machine), then the footer
 
 
+class DemoDidNotStart(UsageError):
+    """A child exited, or a port or the closed loop did not come up in time (a loaded machine, a port in use)."""
+
+
 @dataclass(frozen=True)
 class DemoPlan:
     """Where everything of one demo goes: derived from its flags, checked, nothing started yet."""
@@ -64,6 +68,7 @@ def plan_demo(args: argparse.Namespace) -> DemoPlan:
     from handwheel_node.source import parse_profile
     from sbw.launcher import observer_settings
     from sbw.relays import delay_paths, demo_delay, plan_relays, through_relays
+    from wheel_node.wheel import WheelParams
 
     if not 1024 <= args.port_base <= 65000:
         raise UsageError(f"--port-base must be in 1024..65000, got {args.port_base}")
@@ -87,6 +92,7 @@ def plan_demo(args: argparse.Namespace) -> DemoPlan:
     direct = through_relays("observer", observer_settings(topology, ports), relays)  # type: ignore[arg-type]
     controlled = [] if args.no_console else delay_paths(relays, delay)
     control_max_s, wheel_limits = _wheel_limits(args, delay, controlled)
+    WheelParams(playout_delay_s=getattr(args, "playout_delay", 0.0), max_command_age_s=wheel_limits[0])
     return DemoPlan(
         topology, Keys(args.vehicle), ports, delay, relays, wheel_limits, direct, (controlled, control_max_s)
     )
@@ -102,12 +108,15 @@ def node_commands(
     rt = ["--rt-priority", str(args.rt_priority)]
     law = ["--controller", args.controller, "--preset", args.preset]
     age, samples = wheel_limits
-    limits = ["--max-command-age", repr(age), "--remembered-samples", str(samples)]
+    fresh = ["--e2e-max-age", repr(age)]  # a path's delay may vary by as much as the loop delay the limits cover
+    limits = ["--max-command-age", repr(age), "--remembered-samples", str(samples), *fresh]
     actuator = ["--no-actuator-limits"] if args.no_actuator_limits else []
+    playout = getattr(args, "playout_delay", 0.0)  # the wheel's play-out buffer (sbw demo --playout-delay)
     wheel = ["wheel", "--rate", str(args.rate), "--initial-angle", str(args.initial_angle), *limits, *actuator]
+    wheel += ["--playout-delay", repr(playout)] if playout else []
     commands = {
         "wheel": [*wheel, *rt, *common],
-        "controller": ["controller", *law, *gains, *rt, *common],
+        "controller": ["controller", *law, *gains, "--estimator", args.estimator, *fresh, *rt, *common],
         "handwheel": ["handwheel", "--profile", args.profile, "--rate", str(args.rate), *rt, *common],
     }
     if not args.no_console:
@@ -143,7 +152,7 @@ def running_demo(args: argparse.Namespace, plan: DemoPlan, log: TextIO | None = 
                 rt = ["--rt-priority", str(args.rt_priority)]
                 group.start("router", ["router", *rt, *settings.as_flags()], describe(settings))
                 if not wait_for_port(ports.router):  # clients give up at once on a router not yet listening
-                    raise UsageError(f"the router did not listen on port {ports.router}")
+                    raise DemoDidNotStart(f"the router did not listen on port {ports.router}")
             observing = secure.node_settings("observer") if secure else plan.direct
             if args.record is not None:  # before the nodes: it sees them come up
                 recording = secure.node_settings("recorder") if secure else observing
@@ -156,7 +165,7 @@ def running_demo(args: argparse.Namespace, plan: DemoPlan, log: TextIO | None = 
                 settings = relay_session(relay, plan.direct)
                 group.start(f"relay-{relay.name}", relay.command(args.vehicle, args.rt_priority, settings), where)
                 if not wait_for_port(relay.listen_port, RELAY_START_TIMEOUT_S):
-                    raise UsageError(f"the {relay.name} relay did not listen on port {relay.listen_port}")
+                    raise DemoDidNotStart(f"the {relay.name} relay did not listen on port {relay.listen_port}")
             for name, command in node_commands(args, plan.wheel_limits, plan.delay_control).items():
                 if secure:
                     settings = secure.node_settings(name)
@@ -232,7 +241,7 @@ def _wait_for_recording(path: Path, child: Any) -> None:
 def wait_engaged(demo: RunningDemo, stop: threading.Event, timeout_s: float = ENGAGE_TIMEOUT_S) -> bool:
     """Wait until the wheel reports the loop engaged: True, or False if ``stop`` was set first.
 
-    UsageError if a child exits or the loop does not close within ``timeout_s``.
+    DemoDidNotStart if a child exits or the loop does not close within ``timeout_s``.
     """
     deadline = time.monotonic() + timeout_s
     while not stop.is_set():
@@ -242,16 +251,18 @@ def wait_engaged(demo: RunningDemo, stop: threading.Event, timeout_s: float = EN
         dead = demo.group.exited()
         if dead or time.monotonic() > deadline:
             why = f"{', '.join(c.name for c in dead)} exited" if dead else f"no closed loop after {timeout_s:.0f} s"
-            raise UsageError(f"the demo did not start: {why}")
+            raise DemoDidNotStart(f"the demo did not start: {why}")
         time.sleep(0.05)
     return False
 
 
 def _relay_port_base(args: argparse.Namespace, ports: Ports, wanted: bool) -> int:
-    """The relays' first port: ``--relay-port-base``, else the first block after the nodes' clear of the router."""
+    """The relays' first port: ``--relay-port-base``, else the first block after the nodes' clear of the router
+    and of the console's page."""
     from sbw.relays import relay_ports
 
     taken = {*ports.mesh().values(), *([ports.router] if args.topology == "routed" else [])}
+    taken |= set() if args.no_console else {args.console_port}
     if args.relay_port_base is None:
         base = args.port_base + 4
         while set(relay_ports(args.topology, base)) & taken:
@@ -259,7 +270,8 @@ def _relay_port_base(args: argparse.Namespace, ports: Ports, wanted: bool) -> in
         return base
     base = args.relay_port_base
     if wanted and (not 1024 <= base <= 65000 or set(relay_ports(args.topology, base)) & taken):
-        raise UsageError(f"--relay-port-base {base}: needs 1024..65000, clear of the nodes' ports {sorted(taken)}")
+        clear = f"clear of the nodes' and the console's ports {sorted(taken)}"
+        raise UsageError(f"--relay-port-base {base}: needs 1024..65000, {clear}")
     return base
 
 

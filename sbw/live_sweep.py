@@ -24,8 +24,10 @@ with no injected delay: the ``loop_delay_p50_ms`` column), the relay's schedule,
 
 from __future__ import annotations
 
+import itertools
 import math
 import os
+import sys
 import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
@@ -37,7 +39,7 @@ import numpy as np
 
 from foundation.messages import WheelState
 from sim.closed_loop import SimConfig
-from sim.sweep import SweepCase, SweepRow, law_label, tolerated_delays
+from sim.sweep import SweepCase, SweepRow, json_number, law_label, tolerated_delays
 
 # Brackets every law's edge with the offline sweep at this window (encoder feedback, const): the
 # chapter-2 law fails between 2 and 5 ms, PID between 10 and 15, the tuned ARTDC between 15 and 20,
@@ -49,9 +51,12 @@ LIVE_WINDOW_S = 2.0 * math.pi
 LIVE_INITIAL_ANGLE_RAD = 0.1  # th(0) of the offline sweep (sim.scenarios.Conditions)
 WALL_FACTOR = 4.0  # a loaded machine runs the loop late: wall time allowed per second of window
 WALL_SLACK_S = 20.0
-ENGAGE_TIMEOUT_S = 120.0  # Python, numpy and Zenoh in four processes: long on a busy machine
+ENGAGE_TIMEOUT_S = 180.0  # Python, numpy and Zenoh in four processes: minutes on a machine starved by others' loops
 PORTS_PER_RUN = 8  # the nodes' 4 ports, then the relays' 4 (p2p)
 POLL_S = 0.1
+# A run whose wheel spends more than this share of its samples in the watchdog's fault (no valid command: the
+# law's output was not finite, or the commands stopped) did not hold the wheel, whatever its small error says.
+OPEN_LOOP_FRACTION = 0.5
 # This process watches each run at SCHED_FIFO below the nodes' 50 (the demo's --rt-priority): on a machine whose
 # real-time loops take the CPUs, a normal process may not run for minutes, and a lost wheel would go unnoticed.
 WATCHER_RT_PRIORITY = 40
@@ -68,6 +73,7 @@ class LiveSweepRow(SweepRow):
     complete: bool = False  # the window was measured (or the wheel lost) within the wall-time bound
     watchdog_trips: int = 0  # during the run (a trip: 50 ms without a command, the loop was open)
     deadline_miss_ratio: float | None = None  # the wheel's, over the run: the machine's load shows here
+    note: str | None = None  # why a run was not measured (its demo did not start, twice)
 
     @property
     def passes(self) -> bool:
@@ -135,7 +141,8 @@ def run_live_case(
 
 
 def _watch(demo: object, settings: LiveSettings, stop: threading.Event) -> tuple[list[WheelState], bool]:
-    """Engaged samples up to the window's end or the loss; True if either was reached within the wall bound."""
+    """Samples since engaging (engaged, and in the watchdog's fault) up to the window's end or the loss; True if
+    either was reached within the wall bound."""
     observer, group = demo.observer, demo.group  # type: ignore[attr-defined]
     config = SimConfig()
     loss_rad = math.radians(config.loss_error_deg)
@@ -144,21 +151,25 @@ def _watch(demo: object, settings: LiveSettings, stop: threading.Event) -> tuple
     while not stop.is_set() and time.monotonic() < deadline and not group.exited():
         new, cursor = observer.states_since(cursor)
         for s in new:
-            if s.watchdog != "engaged" or s.plant_time_s > settings.window_s:
-                if s.plant_time_s > settings.window_s:
-                    return states, True
+            if s.plant_time_s > settings.window_s:
+                return states, True
+            if s.watchdog == "waiting":
                 continue
             states.append(s)
+            if s.watchdog != "engaged":
+                continue
             if abs(s.tracking_error_rad) > loss_rad or abs(s.true_velocity_rad_s) > config.divergence_velocity_rad_s:
                 return states, True
         time.sleep(POLL_S)
     return states, False
 
 
-def _row(case: SweepCase, states: list[WheelState], complete: bool, before: object, after: object) -> LiveSweepRow:
+def _row(case: SweepCase, samples: list[WheelState], complete: bool, before: object, after: object) -> LiveSweepRow:
     from sbw.evaluation import counter_delta, deadline_miss_ratio, live_run
 
     config = SimConfig()
+    faults = [s.plant_time_s for s in samples if s.watchdog == "fault"]
+    states = [s for s in samples if s.watchdog == "engaged"]
     run = live_run(states)
     lost_at, reason = None, None
     if run.samples:
@@ -171,6 +182,9 @@ def _row(case: SweepCase, states: list[WheelState], complete: bool, before: obje
     fast = [s.plant_time_s for s in states if abs(s.true_velocity_rad_s) > config.divergence_velocity_rad_s]
     if fast and (lost_at is None or fast[0] < lost_at):
         lost_at, reason = fast[0], f"|th'| beyond {config.divergence_velocity_rad_s:g} rad/s"
+    if len(faults) > OPEN_LOOP_FRACTION * len(samples) and (lost_at is None or faults[0] < lost_at):
+        lost_at = faults[0]
+        reason = f"the loop was open (watchdog fault, no valid command) for {len(faults)} of {len(samples)} samples"
     end = lost_at if lost_at is not None else math.inf
     keep = run.sample_time_s <= end
     error_deg = np.degrees(run.tracking_error_rad[keep])
@@ -246,15 +260,46 @@ def _run_serially(
     rows: list[LiveSweepRow],
     lost_laws: set[str],
 ) -> None:
+    attempts = itertools.count()  # every start gets its own vehicle name and the other block of ports
     for i, case in enumerate(cases):
         if progress is not None:
             progress(i / len(cases))
         if case.label in lost_laws and not settings.every_delay:
             continue
-        row = run_live_case(case, settings, i, stop, log)
-        rows.append(row)
+        rows.append(_run_with_retry(case, settings, attempts, stop, log))
+        row = rows[-1]
         if row.lost:
             lost_laws.add(case.label)
+
+
+def _run_with_retry(
+    case: SweepCase, settings: LiveSettings, attempts: Iterator[int], stop: threading.Event, log: TextIO | None
+) -> LiveSweepRow:
+    """A case whose demo did not start (a loaded machine) is tried once more on fresh ports and a fresh
+    vehicle; failing again, its row says so (``complete: false``, ``note``) and the sweep goes on."""
+    from sbw.demo_cluster import DemoDidNotStart
+
+    why = ""
+    for _ in range(2):
+        try:
+            return run_live_case(case, settings, next(attempts), stop, log)
+        except DemoDidNotStart as exc:
+            why = str(exc)
+            print(f"sbw sweep --live: {case.label} at {1e3 * case.delay_s:g} ms: {why}", file=log or sys.stderr)
+    nan = math.nan
+    return LiveSweepRow(
+        case.controller,
+        case.preset,
+        case.conditions.profile,
+        case.delay_s,
+        nan,
+        nan,
+        nan,
+        False,
+        None,
+        None,
+        note=f"not measured, twice: {why}",
+    )
 
 
 def gaps(live: Sequence[SweepRow], offline: Sequence[SweepRow]) -> dict[str, dict[str, object]]:
@@ -269,12 +314,12 @@ def gaps(live: Sequence[SweepRow], offline: Sequence[SweepRow]) -> dict[str, dic
             o = by_case.get((label, r.delay_s))
             if o is None:
                 continue
-            held = not r.lost and not o.lost
+            held = not r.lost and not o.lost and math.isfinite(r.rms_error_deg)
             points.append(
                 {
                     "delay_s": r.delay_s,
-                    "live_rms_error_deg": r.rms_error_deg,
-                    "offline_rms_error_deg": o.rms_error_deg,
+                    "live_rms_error_deg": json_number(r.rms_error_deg),
+                    "offline_rms_error_deg": json_number(o.rms_error_deg),
                     "rms_gap_deg": r.rms_error_deg - o.rms_error_deg if held else None,  # both held: comparable
                     "live_lost": r.lost,
                     "offline_lost": o.lost,

@@ -80,6 +80,7 @@ def run_loop(
     sensor_delays: np.ndarray,
     command_delays: np.ndarray,
     ordered: bool,
+    playout: float,  # the wheel's play-out delay (-inf: off): a command acts from its sample's time + playout
     sensor_buf: np.ndarray,
     sensor_hdr: np.ndarray,
     command_buf: np.ndarray,
@@ -99,17 +100,10 @@ def run_loop(
         t = t0 + k * ts
         # 1. sense
         if encoder:
-            line_send(
-                sensor_buf,
-                sensor_hdr,
-                t,
-                sensor_delays[k],
-                ordered,
-                encoder_reading(th, noise[k], encoder_params[0], encoder_params[1]),
-                0.0,
-            )
+            reading = encoder_reading(th, noise[k], encoder_params[0], encoder_params[1])
+            line_send(sensor_buf, sensor_hdr, t, sensor_delays[k], ordered, reading, 0.0, -math.inf)
         else:
-            line_send(sensor_buf, sensor_hdr, t, sensor_delays[k], ordered, th, w)
+            line_send(sensor_buf, sensor_hdr, t, sensor_delays[k], ordered, th, w, -math.inf)
         has_sample = line_receive(sensor_buf, sensor_hdr, t)
         ref_angle, ref_velocity, ref_acceleration = reference[0, k], reference[1, k], reference[2, k]
         # 2. estimate, 3. control
@@ -120,7 +114,7 @@ def run_loop(
             else:
                 fresh = sensor_hdr[CUR_SEQ] != last_sample_seq
                 m_angle, m_velocity = estimator_step(
-                    kf_x, kf_p, kf_initialised, sensor_hdr[CUR_VALUE0], fresh, kf_f, kf_b, last_command,
+                    kf_x, kf_p, kf_initialised, sensor_hdr[CUR_VALUE0], fresh, kf_f, kf_b, applied,
                     kf_has_input, kf_q, kf_h, kf_r, kf_p0, ts,
                 )  # fmt: skip
             last_sample_seq = sensor_hdr[CUR_SEQ]
@@ -132,7 +126,8 @@ def run_loop(
             delay = command_delays[k]
             if math.isnan(delay):
                 raise ValueError("no command delay prepared for this tick")
-            line_send(command_buf, command_hdr, t, delay, ordered, torque, sensor_hdr[CUR_SENT])
+            sent = sensor_hdr[CUR_SENT]
+            line_send(command_buf, command_hdr, t, delay, ordered, torque, sent, sent + playout)
             for g in range(n_gains):
                 gains[g, k] = law_state[g]
             rec[SURFACE, k] = surface
@@ -245,6 +240,7 @@ def run_compiled(loop: object, config: object) -> dict[str, object]:
     sensor_buf, sensor_hdr = new_line(n + 1)
     command_buf, command_hdr = new_line(n + 1)
     lost = np.array([np.nan, 0.0])
+    playout = lp.playout_delay_s if lp.playout_delay_s > 0.0 else -math.inf  # type: ignore[attr-defined]
     done, diverged = run_loop(
         n,
         float(t0),
@@ -279,6 +275,7 @@ def run_compiled(loop: object, config: object) -> dict[str, object]:
         sensor_delays,
         command_delays,
         bool(lp.ordered_network),  # type: ignore[attr-defined]
+        playout,
         sensor_buf,
         sensor_hdr,
         command_buf,

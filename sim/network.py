@@ -11,6 +11,11 @@ channel. Two kinds of channel:
   no packet overtakes an earlier one, arrival_k = max(t_k + h(t_k), arrival_{k-1}),
   so a late packet holds back the ones behind it (head-of-line blocking).
 
+``send(..., not_before=T)`` holds a packet until T after its network arrival:
+the wheel's play-out buffer, which applies a command at its sample's stamp plus
+a fixed delay (the hold is at the receiver, so it does not hold back the
+packets behind it on an ordered channel).
+
 The bookkeeping is the kernels ``line_send`` / ``line_receive`` on numeric
 buffers (the compiled loop calls them directly). Packets waiting are kept in
 send order with strictly increasing arrival times: a packet sent later that
@@ -21,6 +26,7 @@ front. This hands out exactly what a heap in arrival order would.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Generic, TypeVar
 
@@ -47,15 +53,24 @@ def new_line(capacity: int) -> tuple[np.ndarray, np.ndarray]:
 
 @njit
 def line_send(
-    buf: np.ndarray, hdr: np.ndarray, t: float, delay: float, ordered: bool, value0: float, value1: float
+    buf: np.ndarray,
+    hdr: np.ndarray,
+    t: float,
+    delay: float,
+    ordered: bool,
+    value0: float,
+    value1: float,
+    not_before: float,
 ) -> None:
-    """Send (value0, value1) at t with transport delay ``delay``."""
+    """Send (value0, value1) at t with transport delay ``delay``, released not before ``not_before`` (-inf: on
+    arrival)."""
     cap = buf.shape[0]
     hdr[NEXT_SEQ] += 1.0
     arrival = t + delay
     if ordered:  # release = max(t + h(t), previous release)
         arrival = max(arrival, hdr[LAST_ARRIVAL])
         hdr[LAST_ARRIVAL] = arrival
+    arrival = max(arrival, not_before)  # the receiver's hold: it does not hold back the packets behind it
     head, count = int(hdr[HEAD]), int(hdr[COUNT])
     while count > 0:  # waiting packets that arrive no earlier are superseded by this one
         back = (head + count - 1) % cap
@@ -114,12 +129,14 @@ class DelayLine(Generic[T]):
     def dropped(self) -> int:
         return int(self._hdr[DROPPED])
 
-    def send(self, t: float, value: T) -> None:
+    def send(self, t: float, value: T, not_before: float = -math.inf) -> None:
+        """Send at t; it arrives after the model's delay, and not before ``not_before`` (a play-out buffer)."""
         if self._hdr[COUNT] == self._buf.shape[0]:  # full: grow, unrolling the ring
             head, count = int(self._hdr[HEAD]), int(self._hdr[COUNT])
             self._buf = np.concatenate([np.roll(self._buf, -head, axis=0)[:count], np.zeros((count, 5))])
             self._hdr[HEAD] = 0
-        line_send(self._buf, self._hdr, float(t), float(self.model.delay_at(t)), self.ordered, 0.0, 0.0)
+        delay = float(self.model.delay_at(t))
+        line_send(self._buf, self._hdr, float(t), delay, self.ordered, 0.0, 0.0, float(not_before))
         self._values[int(self._hdr[NEXT_SEQ])] = value
 
     def receive(self, t: float) -> Delivery[T] | None:

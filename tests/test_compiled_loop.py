@@ -20,34 +20,41 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from controller_node.estimator import VelocityEstimator
+from controller_node.estimator import EstimatorParams, VelocityEstimator
 from controller_node.registry import controller_names, make_controller
+from controller_node.velocity_filters import AlphaBeta
 from foundation.delay import parse_delay
 from handwheel_node.profiles import Sine
 from sim.closed_loop import ClosedLoop, SimConfig, simulate
 from sim.pool import map_ordered
-from wheel_node.plant import SbwPlant
+from wheel_node.plant import EndStop, PlantParams, SbwPlant
 from wheel_node.sensor import Encoder
 
 REPO = Path(__file__).resolve().parent.parent
+# command delay, sensor delay, encoder + Kalman model (None: exact state), ordered line, play-out delay s, end stops
 CASES = {
-    "exact": ("none", "none", False, False),
-    "jitter+encoder": ("jitter:0.001:0.004", "const:0.002", True, False),
-    "thesis-ordered": ("thesis", "jitter:0:0.002", False, True),
+    "exact": ("none", "none", None, False, 0.0, False),
+    "jitter+encoder": ("jitter:0.001:0.004", "const:0.002", "cv", False, 0.0, False),
+    "thesis-ordered": ("thesis", "jitter:0:0.002", None, True, 0.0, False),
+    "playout+disturbance-kf": ("jitter:0.001:0.006", "const:0.001", "disturbance", True, 0.005, False),
+    "end-stops": ("const:0.002", "none", None, False, 0.0, True),
 }
+KERNEL_LAWS = [name for name in controller_names() if make_controller(name).compiled]  # the predictor has none
+STOP_AT_HALF_RAD = EndStop(rack_travel_m=0.004)  # th_s = 0.5 rad on i_rc = 8 mm: sin(t) runs into it at 0.52 s
 
 
 def build(law: str, case: str) -> ClosedLoop:
-    command, sensor, encoder, ordered = CASES[case]
+    command, sensor, model, ordered, playout, end_stops = CASES[case]
     return ClosedLoop(
-        SbwPlant(),
+        SbwPlant(PlantParams(end_stop=STOP_AT_HALF_RAD if end_stops else None)),
         make_controller(law),
         Sine(),
-        sensor=Encoder() if encoder else None,
-        estimator=VelocityEstimator() if encoder else None,
+        sensor=Encoder() if model else None,
+        estimator=VelocityEstimator(EstimatorParams(model=model)) if model else None,
         command_delay=parse_delay(command, seed=3),
         sensor_delay=parse_delay(sensor, seed=4),
         ordered_network=ordered,
+        playout_delay_s=playout,
     )
 
 
@@ -55,7 +62,7 @@ FIELDS = ("angle", "velocity", "measured_angle", "measured_velocity", "torque_co
 
 
 @pytest.mark.parametrize("case", list(CASES))
-@pytest.mark.parametrize("law", controller_names())
+@pytest.mark.parametrize("law", KERNEL_LAWS)
 def test_compiled_engine_reproduces_the_python_loop(law, case):
     config = SimConfig(1.0)
     compiled = simulate(build(law, case), config, engine="compiled")
@@ -97,6 +104,27 @@ def test_auto_runs_compiled_and_falls_back_for_a_part_without_kernels():
         simulate(loop, SimConfig(0.01), engine="fast")  # type: ignore[arg-type]
 
 
+def test_the_end_stop_case_reaches_the_stop_and_the_play_out_holds_commands():
+    """The cases above exercise what they name: the wheel pushes into the stop; the play-out delays commands."""
+    stopped = simulate(build("pid", "end-stops"), SimConfig(1.0), engine="compiled")
+    unlimited = build("pid", "end-stops")
+    unlimited.plant = SbwPlant()
+    free = simulate(unlimited, SimConfig(1.0), engine="compiled")
+    assert np.max(stopped.angle) > STOP_AT_HALF_RAD.rack_travel_m / 8e-3  # it pushes into the stop ...
+    assert np.max(free.angle) > np.max(stopped.angle) + 0.1  # ... which holds it back
+    held = simulate(build("pid", "playout+disturbance-kf"), SimConfig(1.0), engine="compiled")
+    assert np.nanmin(held.loop_delay_s) >= 0.005 - 1e-9
+
+
+def test_auto_runs_the_python_engine_for_a_law_or_filter_without_kernels():
+    predictor = ClosedLoop(SbwPlant(), make_controller("predictor"), Sine())
+    assert "predictor" not in KERNEL_LAWS and simulate(predictor, SimConfig(0.01)).engine == "python"
+    with pytest.raises(ValueError, match="cannot run compiled: law PredictorController"):
+        simulate(predictor, SimConfig(0.01), engine="compiled")
+    filtered = ClosedLoop(SbwPlant(), make_controller("pid"), Sine(), sensor=Encoder(), estimator=AlphaBeta())
+    assert simulate(filtered, SimConfig(0.01)).engine == "python"
+
+
 def test_divergence_stops_both_engines_at_the_same_tick():
     def diverging() -> ClosedLoop:  # the as-written ARTDC under a 50 ms delay blows up
         return ClosedLoop(
@@ -127,7 +155,7 @@ print(json.dumps(out))
 
 def _metrics_in_subprocess(env: dict[str, str]) -> dict:
     proc = subprocess.run(
-        [sys.executable, "-c", _PURE_PYTHON_RUN, str(REPO), ",".join(controller_names()), ",".join(CASES)],
+        [sys.executable, "-c", _PURE_PYTHON_RUN, str(REPO), ",".join(KERNEL_LAWS), ",".join(CASES)],
         env={**os.environ, **env},
         capture_output=True,
         text=True,

@@ -32,6 +32,7 @@ SUMMARY_KEYS = {
     "rms_torque_nm",
     "loop_delay_ms",
     "deadline_miss_ratio",
+    "e2e_deadline_miss_ratio",
     "samples",
     "controller",
 }
@@ -122,12 +123,15 @@ def check_summary(demo: Demo) -> dict:
     result = json.loads(lines[0])
     assert isinstance(result, dict)
     assert set(result) >= SUMMARY_KEYS, sorted(SUMMARY_KEYS - set(result))
-    for key in ("rms_error_deg", "max_error_deg", "rms_torque_nm", "deadline_miss_ratio"):
+    for key in ("rms_error_deg", "max_error_deg", "rms_torque_nm", "deadline_miss_ratio", "e2e_deadline_miss_ratio"):
         assert isinstance(result[key], int | float) and math.isfinite(result[key]), (key, result[key])
     assert set(result["loop_delay_ms"]) >= {"p50", "p99", "max"}
     delay = result["loop_delay_ms"]
     assert 0.0 < delay["p50"] <= delay["p99"] <= delay["max"], delay
     assert 0.0 <= result["deadline_miss_ratio"] <= 1.0
+    assert 0.0 <= result["e2e_deadline_miss_ratio"] <= 1.0
+    wheel = result["node_status"]["wheel"]["counters"]
+    assert wheel["e2e_deadline_samples"] > 100 and 0 <= wheel["e2e_deadline_misses"] <= wheel["e2e_deadline_samples"]
     assert isinstance(result["samples"], int) and result["samples"] > 100, result["samples"]
     assert result["controller"] == "adaptive"
     assert 0.0 <= result["rms_error_deg"] <= result["max_error_deg"]
@@ -257,3 +261,16 @@ def test_demo_bad_arguments(bad, ports, demo_runner):
     assert "error" in lines[0] and "Traceback" not in demo.stderr
     assert demo.stdout == ""
     assert not child_pids(demo.stderr), "children started before the arguments were checked"
+
+
+def test_a_window_the_wheel_spent_in_its_safe_state_is_reported_with_the_trips_that_put_it_there():
+    from foundation.messages import NodeStatus
+    from sbw.commands_demo import _why_safe
+
+    def wheel(state: str, **counters: float) -> NodeStatus:
+        return NodeStatus(seq=1, stamp_ns=1, node="wheel", state=state, counters=counters)
+
+    tracking = wheel("tripped", trips_tracking_error=1.0, trips_overspeed=0.0, watchdog_trips=0.0, commands_applied=9.0)
+    assert _why_safe(tracking) == "tripped: tracking_error"
+    assert _why_safe(wheel("fault", trips_overspeed=0.0, watchdog_trips=2.0)) == "fault: watchdog"
+    assert _why_safe(wheel("fault")) == "fault: no cause counted"

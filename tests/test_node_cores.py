@@ -7,8 +7,10 @@ trips to the safe damping torque -c th' (within the actuator limits) and the
 next valid command re-engages; the loop delay and tracking error reported for
 an applied command are those of the sample it answers.
 
-ControllerCore: no command without a reference; a stale reference is held with
-zero derivatives; duplicate samples are ignored; a wheel restart resets the
+ControllerCore: no command without a reference; a stale hand-wheel stream stops
+the commands until fresh references have come for the recovery time; implausible
+references or samples latch the commands off until a re-arm; duplicate samples
+are ignored; a wheel restart resets the
 estimator and the law; ``select`` switches the law or leaves it alone on a bad
 selection; a non-finite law output is not sent; bumpless engagement.
 
@@ -25,6 +27,7 @@ import numpy as np
 import pytest
 
 from controller_node.base import ControlLaw
+from controller_node.estimator import EstimatorParams
 from controller_node.loop import ControllerCore
 from foundation.messages import HandwheelCommand, TorqueCommand, WheelState
 from handwheel_node.profiles import Chirp, Hold, Prefiltered, Sine
@@ -305,6 +308,40 @@ def test_loop_delay_is_now_minus_the_sample_stamp():
     assert reported.applied_sample_seq == sample.seq
 
 
+def test_playout_buffer_applies_each_command_at_its_sample_stamp_plus_the_delay():
+    """With a 30 ms play-out delay a command arriving 5 ms after its sample waits until 30 ms, applied exactly
+    then (the plant integrated up to that instant); the loop delay it reports is the play-out delay; a command
+    arriving after its due time is applied on arrival and counted late; order is checked against held ones."""
+    playout = 30 * MS
+    core, actuator = spied_wheel(playout_delay_s=0.03)
+    first = core.sample(T0)
+    assert core.on_command(command_for(first, 4.0), T0 + 5 * MS) is None
+    assert core.state == "waiting" and core.counters.commands_held == 1  # held: the plant still waits
+    second = core.sample(T0 + MS)
+    assert core.on_command(command_for(second, 6.0), T0 + 7 * MS) is None
+    assert core.on_command(command_for(first, 9.0), T0 + 8 * MS) == "out_of_order"  # older than a held one
+    core.sample(T0 + 29 * MS)
+    assert core.counters.commands_applied == 0
+    reported = core.sample(T0 + 31 * MS + 500_000)  # both due by now: applied at T0 + 30 ms and T0 + 31 ms
+    assert core.counters.commands_applied == 2 and core.state == "engaged"
+    assert core.take_new_delays() == [(first.seq, pytest.approx(0.03)), (second.seq, pytest.approx(0.03))]
+    assert reported.applied_sample_seq == second.seq and reported.loop_delay_s == pytest.approx(0.03)
+    assert core.plant_time_s == pytest.approx(1.5e-3)  # engaged at T0 + 30 ms exactly
+    torques = [call[0] for call in actuator.calls]
+    assert torques[0] == 4.0 and torques[-1] == 6.0
+    late = core.sample(T0 + 40 * MS)
+    assert core.on_command(command_for(late, 2.0), late.stamp_ns + playout + 2 * MS) is None
+    assert core.counters.late_for_playout == 1 and core.command.torque_nm == 2.0
+    assert core.command.loop_delay_s == pytest.approx(0.032)
+
+
+def test_playout_delay_must_stay_below_the_command_age_limit():
+    with pytest.raises(ValueError, match="playout_delay_s"):
+        WheelParams(playout_delay_s=0.2)
+    with pytest.raises(ValueError, match="playout_delay_s"):
+        WheelParams(playout_delay_s=-0.01)
+
+
 def test_tracking_error_is_true_angle_of_the_sample_minus_the_reference():
     core, _, now = engaged_wheel(torque=8.0)
     sample = core.sample(now + 20 * MS)  # the pinion has moved away from its initial angle
@@ -319,6 +356,42 @@ def test_tracking_error_is_true_angle_of_the_sample_minus_the_reference():
 
 
 # --- ControllerCore ---------------------------------------------------------------------------------------
+
+
+def test_e2e_deadline_counts_samples_whose_command_missed_the_next_sample():
+    """From the first applied command on: each sample counts once, at the next sample; a miss unless answered."""
+    core = WheelCore()
+    for k in range(3):  # waiting: nothing counted
+        core.sample(T0 + k * MS)
+    assert (core.counters.e2e_deadline_samples, core.e2e_deadline_miss_ratio) == (0, None)
+    now = T0 + 3 * MS
+    state = core.sample(now)
+    pattern = [True, True, False, True, False, False, True]  # answered before the next sample?
+    for answered in pattern:
+        if answered:
+            assert core.on_command(command_for(state, 1.0), now + MS // 2) is None
+        now += MS
+        late = state
+        state = core.sample(now)
+        if not answered:  # its command arrives after the next sample: applied, but too late for the deadline
+            assert core.on_command(command_for(late, 1.0), now + MS // 4) is None
+    # the sample taken before the first command (seq 4 is answered by it) is counted too
+    assert core.counters.e2e_deadline_samples == len(pattern)
+    assert core.counters.e2e_deadline_misses == pattern.count(False)
+    assert core.e2e_deadline_miss_ratio == pytest.approx(3 / 7)
+
+
+def test_e2e_deadline_counts_a_rejected_command_and_the_watchdog_fault_as_misses():
+    core, _, now = engaged_wheel()
+    state = core.sample(now + MS)  # seq 2; the first sample was answered in time
+    assert core.on_command(command_for(state, 1.0, sample_stamp_ns=state.stamp_ns + 1), now + MS + 1) is not None
+    core.sample(now + 2 * MS)  # seq 2 missed: its only command was rejected
+    for k in range(3, 100):  # no commands: the watchdog trips, every sample misses
+        core.check_watchdog(now + k * MS)
+        core.sample(now + k * MS)
+    assert core.state == "fault"
+    assert core.counters.e2e_deadline_samples == 99  # seq 1 (in time), seq 2 (rejected), seq 3-99 (none)
+    assert core.counters.e2e_deadline_misses == 98
 
 
 def wheel_state(seq: int, stamp_ns: int, angle: float, watchdog: str = "engaged") -> WheelState:
@@ -352,21 +425,64 @@ def test_controller_answers_each_sample_with_its_seq_and_stamp():
     assert TorqueCommand.decode(command.encode()) == command
 
 
-def test_stale_reference_is_held_with_zero_derivatives():
-    core = ControllerCore()
+def test_stale_handwheel_stream_stops_commands_until_fresh_ones_arrive_for_the_recovery_time():
+    core = ControllerCore()  # hand-wheel timeout 0.1 s, recovery 0.2 s
     core.on_reference(handwheel(0.3, 1.0, 2.0), T0)
-    fresh = core.on_state(wheel_state(1, T0 + 100 * MS, 0.3), T0 + 250 * MS)  # exactly the timeout: fresh
+    fresh = core.on_state(wheel_state(1, T0 + 10 * MS, 0.3), T0 + 100 * MS)  # exactly the timeout: fresh
     assert fresh.reference_velocity_rad_s == 1.0 and fresh.reference_acceleration_rad_s2 == 2.0
-    assert core.counters.stale_reference == 0
-    stale = core.on_state(wheel_state(2, T0 + 101 * MS, 0.3), T0 + 251 * MS)
-    assert stale is not None
-    assert stale.reference_angle_rad == 0.3
-    assert stale.reference_velocity_rad_s == 0.0 and stale.reference_acceleration_rad_s2 == 0.0
-    assert core.counters.stale_reference == 1
-    core.on_reference(handwheel(0.4, 0.5, 0.0, seq=2), T0 + 300 * MS)
-    again = core.on_state(wheel_state(3, T0 + 301 * MS, 0.3), T0 + 301 * MS)
-    assert (again.reference_angle_rad, again.reference_velocity_rad_s) == (0.4, 0.5)
-    assert core.counters.stale_reference == 1
+    assert core.counters.withheld == 0 and core.stop_reason(T0 + 100 * MS) == ""
+    assert core.on_state(wheel_state(2, T0 + 11 * MS, 0.3), T0 + 101 * MS) is None  # stale: nothing sent
+    assert core.counters.withheld == 1 and core.supervisor.counters.handwheel_lost == 1
+    assert "hand-wheel stream lost" in core.stop_reason(T0 + 101 * MS)
+    # fresh references again: still nothing for 0.2 s, then commands resume (never on the first one back)
+    sent = []
+    for k in range(0, 260):
+        now = T0 + 300 * MS + k * MS
+        core.on_reference(handwheel(0.4, 0.5, 0.0, seq=2 + k), now)
+        sent.append(core.on_state(wheel_state(3 + k, now, 0.3), now) is not None)
+    assert not any(sent[:200]) and all(sent[200:]), sent.index(True)
+    assert core.supervisor.counters.handwheel_recoveries == 1 and core.stop_reason(T0 + 600 * MS) == ""
+
+
+def test_implausible_streams_latch_until_an_operator_re_arm():
+    core = ControllerCore()
+    core.on_reference(handwheel(0.0), T0)
+    assert core.on_state(wheel_state(1, T0, 0.0), T0) is not None
+    core.on_reference(handwheel(12.0, seq=2), T0 + MS)  # beyond the 10 rad of any rack: implausible
+    assert core.supervisor.counters.implausible_handwheel == 1
+    for k in range(2, 400):  # latched: good references and samples change nothing
+        now = T0 + k * MS
+        core.on_reference(handwheel(0.0, seq=k + 1), now)
+        assert core.on_state(wheel_state(k, now, 0.0, "fault"), now) is None
+    assert "latched: implausible hand-wheel command" in core.stop_reason(T0 + 400 * MS)
+    assert core.arm(T0 + 400 * MS) is True and core.supervisor.counters.arms == 1
+    core.on_reference(handwheel(0.0, seq=500), T0 + 401 * MS)
+    assert core.on_state(wheel_state(401, T0 + 401 * MS, 0.0, "fault"), T0 + 401 * MS) is not None
+    # a wheel sample whose angle jumps faster than any pinion turns (0.5 rad in 1 ms) latches too
+    core.on_reference(handwheel(0.0, seq=501), T0 + 402 * MS)
+    assert core.on_state(wheel_state(402, T0 + 402 * MS, 0.5), T0 + 402 * MS) is None
+    assert core.supervisor.counters.implausible_sensor == 1
+    assert "implausible wheel sample (angle jumped 0.500 rad in 1.0 ms)" in core.stop_reason(T0 + 402 * MS)
+    # engaged and commanding, a re-arm has nothing to do and resets nothing
+    core.arm(T0 + 403 * MS)
+    core.on_reference(handwheel(0.0, seq=502), T0 + 404 * MS)
+    core.on_state(wheel_state(404, T0 + 404 * MS, 0.0), T0 + 404 * MS)
+    gains = core.law.gains()
+    assert core.arm(T0 + 405 * MS) is False and core.supervisor.counters.arms_ignored == 1
+    assert core.law.gains() == gains
+
+
+def test_estimator_gets_the_torque_the_wheel_reports_applying():
+    """The Kalman prediction uses the wheel's applied torque (after limits, or the safe state), not the command."""
+    core = ControllerCore(estimator=EstimatorParams(model="disturbance"))
+    seen: list[float] = []
+    step = core.estimator.step
+    core.estimator.step = lambda z, dt, torque=0.0: (seen.append(torque), step(z, dt, torque))[1]  # type: ignore[method-assign]
+    core.on_reference(handwheel(0.0), T0)
+    for k, applied in enumerate((0.0, 3.5, -40.0), start=1):
+        state = WheelState(seq=k, stamp_ns=T0 + k * MS, measured_angle_rad=0.0, applied_torque_nm=applied)
+        core.on_state(state, T0 + k * MS)
+    assert seen == [0.0, 3.5, -40.0]
 
 
 def test_duplicate_and_reordered_samples_are_ignored():
@@ -524,15 +640,16 @@ def test_bumpless_alignment_restarts_after_a_fault():
         now = T0 + k * MS
         core.on_reference(handwheel(0.0), now)
         core.on_state(wheel_state(k, now, 0.0), now)
-    # the wheel faults and drifts to 0.3 rad; when it re-engages the reference starts there again
-    for k in range(3001, 3101):
+    # the wheel faults and drifts to 0.3 rad (at 3 rad/s, then rests); when it re-engages the reference
+    # starts there again
+    for k in range(3001, 3601):
         now = T0 + k * MS
         core.on_reference(handwheel(0.0), now)
-        command = core.on_state(wheel_state(k, now, 0.3, "fault"), now)
+        command = core.on_state(wheel_state(k, now, 0.3 * min(k - 3000, 100) / 100, "fault"), now)
     assert command.reference_angle_rad == pytest.approx(core.estimator.angle, abs=1e-12)
     now += MS
     core.on_reference(handwheel(0.0), now)
-    first = core.on_state(wheel_state(3101, now, 0.3), now)
+    first = core.on_state(wheel_state(3601, now, 0.3), now)
     assert abs(first.reference_angle_rad - command.reference_angle_rad) < 2e-3
 
 

@@ -82,6 +82,15 @@ def test_an_incomplete_window_does_not_pass_even_when_small():
     assert live_sweep._row(CASE, [], True, None, None).complete is False  # no sample at all: nothing measured
 
 
+def test_a_run_whose_loop_was_open_most_of_the_time_lost_the_wheel():
+    samples = states([2.0] * 100)
+    samples += [WheelState(seq=101 + k, stamp_ns=1, plant_time_s=0.1 + k * 1e-3, watchdog="fault") for k in range(200)]
+    row = live_sweep._row(CASE, samples, True, None, None)
+    assert row.lost and "open" in row.lost_reason and row.lost_at_s == pytest.approx(0.1) and not row.passes
+    few = live_sweep._row(CASE, [*states([2.0] * 100), *samples[100:110]], True, None, None)
+    assert not few.lost  # a trip or two on a loaded machine is not a loss
+
+
 def test_samples_before_the_wheel_engages_are_not_measured():
     row = live_sweep._row(
         CASE,
@@ -163,3 +172,24 @@ def test_a_live_sweep_holds_the_tuned_artdc_at_10_ms_and_stops_at_its_loss_at_10
     leftovers = subprocess.run(["pgrep", "-f", vehicle], capture_output=True, text=True).stdout.split()
     assert leftovers == [], f"processes of the sweep still running: {leftovers}"
     assert np.isfinite(held["rms_torque_nm"])
+
+
+def test_a_case_whose_demo_did_not_start_twice_is_an_unmeasured_row_and_the_sweep_goes_on(monkeypatch):
+    from sbw.demo_cluster import DemoDidNotStart
+
+    started: list[int] = []
+
+    def fail(case, settings, index, stop, log):
+        started.append(index)
+        raise DemoDidNotStart("the demo did not start: no closed loop after 180 s")
+
+    monkeypatch.setattr(live_sweep, "run_live_case", fail)
+    import threading
+
+    rows = live_sweep.run_live_sweep([CASE, CASE], LiveSettings(), threading.Event())
+    assert started == [0, 1, 2, 3]  # each start on the other port block, under its own vehicle name
+    assert [r.complete for r in rows] == [False, False] and "twice" in rows[0].note
+    d = rows[0].as_dict()
+    assert d["rms_error_deg"] is None and json.dumps(d, allow_nan=False)
+    assert tolerated_delays(rows) == {"pid": None}
+    assert gaps(rows, [_offline(0.02, 0.3)])["pid"]["points"][0]["rms_gap_deg"] is None

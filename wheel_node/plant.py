@@ -13,6 +13,24 @@ Parameters (thesis chapter 2, simulation section; defaults reproduce it)
           tau_a  = 5 sin(0.05 t)                                  Nm   (tire torque)
 Initial   th(0) = 0.1 rad, th'(0) = 0
 
+End stops (not in the thesis; off by default, so every thesis result is unchanged;
+the live wheel node turns them on): a real rack travels only so far. With
+``PlantParams(end_stop=EndStop())`` a stiff, damped contact acts beyond
++/- th_s = x_s / i_rc:
+
+    tau_stop = -max(0,  k i_rc^2 (th - th_s) + d i_rc^2 th')    for th >  th_s
+    tau_stop = +max(0,  k i_rc^2 (-th_s - th) - d i_rc^2 th')   for th < -th_s
+
+added to the left side's balance (it only pushes, never pulls the rack into the
+stop). x_s = 71.9 mm is half the 143.8 mm rack stroke of a production
+rack-and-pinion EPS gear (Toyota repair-manual specification: rack stroke
+143.8 mm, 3.34 turns lock to lock); with the thesis's i_rc = 8 mm/rad that is
+th_s = 8.99 rad = 1.43 turns per side (real cars: about 1.5). k = 2e7 N/m and
+d = 2e5 N s/m at the rack (a steel rack on an elastomer stop ring: 0.25 mm of
+compression at 5 kN, the rack force of 40 Nm at the pinion) give 1280 Nm/rad
+and 12.8 Nm s/rad at the pinion: a 15 Hz contact mode, damping ratio 0.48 on
+J = 0.14 kg m^2, resolved by the 0.25 ms RK4 sub-steps.
+
 The Stribeck term as written, exp(-(th'/0.1)^2), is even in velocity: it pushes
 the same way whichever way the pinion turns (+1 Nm at standstill), so it acts
 as a bias torque, not as friction. ``stribeck="signed"`` multiplies it by
@@ -33,6 +51,33 @@ from foundation.jit import njit
 StribeckForm = Literal["as_written", "signed"]
 
 
+@njit
+def end_stop_torque(angle: float, velocity: float, limit_rad: float, stiffness: float, damping: float) -> float:
+    """tau_stop in Nm at the pinion: the contact beyond +/- ``limit_rad`` (stiffness Nm/rad, damping Nm s/rad), which
+    only pushes (0 for ``limit_rad`` = inf: no end stops)."""
+    if angle > limit_rad:
+        return -max(0.0, stiffness * (angle - limit_rad) + damping * velocity)
+    if angle < -limit_rad:
+        return max(0.0, stiffness * (-limit_rad - angle) - damping * velocity)
+    return 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class EndStop:
+    """Rack end stops at +/- ``rack_travel_m``: a Kelvin-Voigt contact that only pushes (SI units, at the rack)."""
+
+    rack_travel_m: float = 0.0719  # x_s: half of a 143.8 mm rack stroke
+    stiffness_n_m: float = 2.0e7  # k
+    damping_ns_m: float = 2.0e5  # d
+
+    def __post_init__(self) -> None:
+        for name in ("rack_travel_m", "stiffness_n_m"):
+            if not getattr(self, name) > 0.0:
+                raise ValueError(f"end stop: {name} must be positive")
+        if not self.damping_ns_m >= 0.0:
+            raise ValueError("end stop: damping_ns_m must be >= 0")
+
+
 @dataclass(frozen=True, slots=True)
 class PlantParams:
     """Physical parameters and disturbances of eq. ``dyn`` (SI units)."""
@@ -48,6 +93,7 @@ class PlantParams:
     rack_force_omega_rad_s: float = 0.03
     aligning_torque_nm: float = 5.0  # tau_a amplitude
     aligning_torque_omega_rad_s: float = 0.05
+    end_stop: EndStop | None = None  # None: the thesis's plant, no travel limit
 
     def __post_init__(self) -> None:
         if self.inertia_kgm2 <= 0.0:
@@ -67,9 +113,22 @@ class PlantState:
 
 
 # Layout of the parameter vector the kernels take (``SbwPlant.vector``): one place, beside the kernels.
-INV_J, DAMPING, COULOMB, STRIBECK, STRIBECK_V, SIGNED, RACK_RATIO, RACK_FORCE, RACK_OMEGA, ALIGNING, ALIGNING_OMEGA = (
-    range(11)
-)
+(
+    INV_J,
+    DAMPING,
+    COULOMB,
+    STRIBECK,
+    STRIBECK_V,
+    SIGNED,
+    RACK_RATIO,
+    RACK_FORCE,
+    RACK_OMEGA,
+    ALIGNING,
+    ALIGNING_OMEGA,
+    STOP_LIMIT,
+    STOP_K,
+    STOP_D,
+) = range(14)  # STOP_*: th_s (inf without end stops), k i_rc^2, d i_rc^2 at the pinion
 
 
 @njit
@@ -91,10 +150,16 @@ def disturbance(pp: np.ndarray, t: float) -> float:
 
 
 @njit
-def acceleration(pp: np.ndarray, t: float, velocity: float, torque: float) -> float:
-    """th'' from eq. ``dyn``."""
+def stop_torque(pp: np.ndarray, angle: float, velocity: float) -> float:
+    """tau_stop in Nm (0 inside the travel, or without end stops)."""
+    return end_stop_torque(angle, velocity, pp[STOP_LIMIT], pp[STOP_K], pp[STOP_D])
+
+
+@njit
+def acceleration(pp: np.ndarray, t: float, velocity: float, torque: float, angle: float) -> float:
+    """th'' from eq. ``dyn`` (plus the end stop's torque at ``angle``, if the plant has end stops)."""
     load = pp[DAMPING] * velocity + friction(pp, velocity) + disturbance(pp, t)
-    return (torque - load) * pp[INV_J]
+    return (torque + stop_torque(pp, angle, velocity) - load) * pp[INV_J]
 
 
 @njit
@@ -108,20 +173,22 @@ def rk4_step(pp: np.ndarray, th: float, w: float, t: float, torque: float, dt: f
     """(th, th') at t + dt from (th, th') at t, tau held constant (classical RK4).
 
     The disturbance is evaluated once per distinct stage time (t, t + dt/2,
-    t + dt); the result equals four calls of ``acceleration``.
+    t + dt); the end stop's torque at each stage's angle (exactly 0 without end
+    stops, so the thesis plant's steps are unchanged); the result equals four
+    calls of ``acceleration``.
     """
     h2 = 0.5 * dt
     inv_j = pp[INV_J]
     u1 = (torque - disturbance(pp, t)) * inv_j
     u2 = (torque - disturbance(pp, t + h2)) * inv_j
     u3 = (torque - disturbance(pp, t + dt)) * inv_j
-    a1 = net_acceleration(pp, w, u1)
-    w2 = w + h2 * a1
-    a2 = net_acceleration(pp, w2, u2)
-    w3 = w + h2 * a2
-    a3 = net_acceleration(pp, w3, u2)
-    w4 = w + dt * a3
-    a4 = net_acceleration(pp, w4, u3)
+    a1 = net_acceleration(pp, w, u1) + stop_torque(pp, th, w) * inv_j
+    th2, w2 = th + h2 * w, w + h2 * a1
+    a2 = net_acceleration(pp, w2, u2) + stop_torque(pp, th2, w2) * inv_j
+    th3, w3 = th + h2 * w2, w + h2 * a2
+    a3 = net_acceleration(pp, w3, u2) + stop_torque(pp, th3, w3) * inv_j
+    th4, w4 = th + dt * w3, w + dt * a3
+    a4 = net_acceleration(pp, w4, u3) + stop_torque(pp, th4, w4) * inv_j
     return th + dt / 6.0 * (w + 2.0 * w2 + 2.0 * w3 + w4), w + dt / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
 
 
@@ -140,8 +207,18 @@ def plant_vector(p: PlantParams) -> np.ndarray:
             p.rack_force_omega_rad_s,
             p.aligning_torque_nm,
             p.aligning_torque_omega_rad_s,
+            *end_stop_at_pinion(p),
         ]
     )
+
+
+def end_stop_at_pinion(p: PlantParams) -> tuple[float, float, float]:
+    """(th_s, k i_rc^2, d i_rc^2): the contact at the pinion, th_s = x_s / i_rc; (inf, 0, 0) without end stops."""
+    stop = p.end_stop
+    if stop is None:
+        return math.inf, 0.0, 0.0
+    ratio2 = p.rack_ratio_m**2
+    return stop.rack_travel_m / p.rack_ratio_m, stop.stiffness_n_m * ratio2, stop.damping_ns_m * ratio2
 
 
 class SbwPlant:
@@ -151,6 +228,7 @@ class SbwPlant:
         self.params = params or PlantParams()
         self.initial = initial or PlantState()
         self.vector = plant_vector(self.params)
+        self.end_stop_rad = float(self.vector[STOP_LIMIT])
         self.reset()
 
     def reset(self) -> None:
@@ -169,9 +247,13 @@ class SbwPlant:
         """i_rc F_rack(t) + tau_a(t) in Nm."""
         return disturbance(self.vector, float(t))
 
-    def acceleration(self, t: float, velocity: float, torque: float) -> float:
-        """th'' from eq. ``dyn``."""
-        return acceleration(self.vector, float(t), float(velocity), float(torque))
+    def end_stop_torque(self, angle: float, velocity: float) -> float:
+        """tau_stop in Nm (0 inside the travel, or without end stops)."""
+        return stop_torque(self.vector, float(angle), float(velocity))
+
+    def acceleration(self, t: float, velocity: float, torque: float, angle: float = 0.0) -> float:
+        """th'' from eq. ``dyn`` (plus the end stop's torque at ``angle``, if the plant has end stops)."""
+        return acceleration(self.vector, float(t), float(velocity), float(torque), float(angle))
 
     def step(self, t: float, torque: float, dt: float) -> None:
         """Advance the state from t to t + dt with tau held constant (``rk4_step``)."""
@@ -184,3 +266,4 @@ def warm() -> None:
     """Compile (or load from the cache) the plant's kernels before a node engages."""
     SbwPlant().step(0.0, 0.0, 1e-3)
     SbwPlant().acceleration(0.0, 0.0, 0.0)
+    SbwPlant().end_stop_torque(0.0, 0.0)
