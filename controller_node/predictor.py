@@ -346,7 +346,7 @@ class PredictorController(ControlLaw):
     def _fallback(self, predicted: Measurement, reference: Reference, horizon: float) -> tuple[float, float]:
         """Eq. (P6): the model's feedforward and a low-gain feedback on the predicted state."""
         p, obs = self.params, self.observer
-        e, e_dot, _ = tracking_error(predicted, reference)
+        e, e_dot, _ = tracking_error(predicted.angle, predicted.velocity, reference.angle, reference.velocity)
         w = p.fallback_bandwidth_rad_s
         inertia = obs.inertia
         disturbance = obs.disturbance(reference.velocity) + obs.offset_rate * horizon  # d0 + f at the instant
