@@ -10,7 +10,8 @@ same order of calls: the reference at every tick, the sensor delay of every
 tick, the command delay of every tick from the first one a sample reaches the
 controller (the command line sends only then), the encoder's noise draws.
 ``supported(loop)`` says why a loop cannot run compiled (a plant, law or
-part that is not the kernels'); ``simulate`` then runs the Python loop.
+part that is not the kernels', e.g. the ``predictor`` law, a simple velocity
+filter, the "disturbance" Kalman model); ``simulate`` then runs the Python loop.
 Progress is reported at the start and at the end only.
 """
 
@@ -39,6 +40,12 @@ from sim.network import (
 from wheel_node.actuator import Actuator, actuator_torque
 from wheel_node.plant import SbwPlant, rk4_step
 from wheel_node.sensor import Encoder, encoder_reading
+
+# The Kalman models the compiled loop runs. "disturbance"'s predict/update kernels agree with filterpy within
+# 1e-9 a step (tests/test_estimator.py), but in the loop the as-written ASMC under delay (a lost wheel, a switching
+# law) amplifies those last bits: RMS error 2.2e-5 and RMS torque 2.6e-3 relative apart over 20 s, beyond the 1e-6
+# the engines must agree to, so that model runs in the Python engine (cv and ca: within 1e-11 for every law).
+COMPILED_MODELS = ("cv", "ca")
 
 # rows of the record (the Python loop's names, sim.closed_loop._RECORDED)
 (TIME, ANGLE, VELOCITY, REF_ANGLE, REF_VELOCITY, SENSOR_ANGLE, MEAS_ANGLE, MEAS_VELOCITY) = range(8)
@@ -182,8 +189,11 @@ def supported(loop: object) -> str | None:
         return f"actuator {type(loop.actuator).__name__} is not Actuator"  # type: ignore[attr-defined]
     if loop.sensor is not None and type(loop.sensor) is not Encoder:  # type: ignore[attr-defined]
         return f"sensor {type(loop.sensor).__name__} is not Encoder"  # type: ignore[attr-defined]
-    if loop.estimator is not None and type(loop.estimator) is not VelocityEstimator:  # type: ignore[attr-defined]
-        return f"estimator {type(loop.estimator).__name__} is not VelocityEstimator"  # type: ignore[attr-defined]
+    estimator = loop.estimator  # type: ignore[attr-defined]
+    if estimator is not None and type(estimator) is not VelocityEstimator:
+        return f"estimator {type(estimator).__name__} is not VelocityEstimator"
+    if estimator is not None and estimator.params.model not in COMPILED_MODELS:
+        return f"estimator model {estimator.params.model!r} runs in Python (compiled: {', '.join(COMPILED_MODELS)})"
     return None
 
 

@@ -36,7 +36,7 @@ CASES = {
     "exact": ("none", "none", None, False, 0.0, False),
     "jitter+encoder": ("jitter:0.001:0.004", "const:0.002", "cv", False, 0.0, False),
     "thesis-ordered": ("thesis", "jitter:0:0.002", None, True, 0.0, False),
-    "playout+disturbance-kf": ("jitter:0.001:0.006", "const:0.001", "disturbance", True, 0.005, False),
+    "playout+ca-kf": ("jitter:0.001:0.006", "const:0.001", "ca", True, 0.005, False),
     "end-stops": ("const:0.002", "none", None, False, 0.0, True),
 }
 KERNEL_LAWS = [name for name in controller_names() if make_controller(name).compiled]  # the predictor has none
@@ -112,7 +112,7 @@ def test_the_end_stop_case_reaches_the_stop_and_the_play_out_holds_commands():
     free = simulate(unlimited, SimConfig(1.0), engine="compiled")
     assert np.max(stopped.angle) > STOP_AT_HALF_RAD.rack_travel_m / 8e-3  # it pushes into the stop ...
     assert np.max(free.angle) > np.max(stopped.angle) + 0.1  # ... which holds it back
-    held = simulate(build("pid", "playout+disturbance-kf"), SimConfig(1.0), engine="compiled")
+    held = simulate(build("pid", "playout+ca-kf"), SimConfig(1.0), engine="compiled")
     assert np.nanmin(held.loop_delay_s) >= 0.005 - 1e-9
 
 
@@ -123,6 +123,11 @@ def test_auto_runs_the_python_engine_for_a_law_or_filter_without_kernels():
         simulate(predictor, SimConfig(0.01), engine="compiled")
     filtered = ClosedLoop(SbwPlant(), make_controller("pid"), Sine(), sensor=Encoder(), estimator=AlphaBeta())
     assert simulate(filtered, SimConfig(0.01)).engine == "python"
+    disturbance = VelocityEstimator(EstimatorParams(model="disturbance"))
+    modelled = ClosedLoop(SbwPlant(), make_controller("pid"), Sine(), sensor=Encoder(), estimator=disturbance)
+    assert simulate(modelled, SimConfig(0.01)).engine == "python"
+    with pytest.raises(ValueError, match="estimator model 'disturbance' runs in Python"):
+        simulate(modelled, SimConfig(0.01), engine="compiled")
 
 
 def test_divergence_stops_both_engines_at_the_same_tick():
