@@ -25,6 +25,7 @@ The processes themselves (plan, start, stop) are ``sbw.demo_cluster``.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import threading
 from pathlib import Path
@@ -101,6 +102,8 @@ def run_demo(args: argparse.Namespace) -> int:
     with stop_on_signals() as stop, running_demo(args, plan) as demo:
         if not args.no_console:
             print(f"console: http://127.0.0.1:{args.console_port}/", file=sys.stderr, flush=True)
+            if (hint := _crowded_browser_hint(args.rate, os.cpu_count() or 1)) is not None:
+                print(hint, file=sys.stderr, flush=True)
         result = _supervise(args, demo, stop)
     codes = demo.exit_codes
     if args.record is not None:
@@ -170,6 +173,17 @@ def _measure(args: argparse.Namespace, observer: Any, stop: threading.Event) -> 
 
 
 SAFE_STATES = ("tripped", "fault")
+CROWDED_CORES = 2  # the 1 kHz loop takes ~1.7 cores (README "Quick start": the page's connection, measured)
+
+
+def _crowded_browser_hint(rate_hz: float, cores: int) -> str | None:
+    """A word for the operator whose browser shares a small machine with a fast loop, or None."""
+    if cores > CROWDED_CORES or rate_hz < 1000.0:
+        return None
+    return (
+        f"sbw demo: {cores} core(s) here: a browser on this machine gets little CPU beside the {rate_hz:g} Hz loop "
+        "(its page took 94-135 s to connect on 2 cores); --rate 500 leaves it room (8 s)"
+    )
 
 
 def _why_safe(wheel: Any) -> str:

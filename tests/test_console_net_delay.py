@@ -7,6 +7,14 @@ session: the relay reports the profile the page asked for, and the wheel's
 measured loop delay p50 moves from the no-delay baseline to the injected delay
 plus that baseline (within 1.5 ms). The page's status then shows the injected
 profile beside the measured delay.
+
+The loop runs at 500 Hz here, not 1 kHz: on a 2-core machine the demo's 1 kHz
+Python loop (two real-time nodes, the relay, the console, the demo's observer:
+about 1.7 cores) leaves software-WebGL Chromium so little CPU that its page
+showed "Connected" only after 94-135 s (measured, quiet machine); at 500 Hz it
+connects in about 8 s, as the console alone does in 3 s. The control and the
+relay do not depend on the loop's rate; the 1 kHz delay path is
+tests/test_net_delay_live.py.
 """
 
 from __future__ import annotations
@@ -23,17 +31,12 @@ if (why := missing_browser()) is not None:
 
 INJECTED_MS = 20.0
 AGREEMENT_MS = 1.5
+LOOP_RATE_HZ = 500.0  # room for Chromium on 2 cores (module docstring)
 
 
-@pytest.mark.xfail(
-    strict=False,
-    reason="open (issue 8): on this 2-core machine the page of the full demo's console (1 kHz loop, relay, software "
-    "WebGL) showed 'Connected' only after 94 s, past the driver's 90 s (quiet machine; the console alone connects "
-    "in seconds); the control's own code path passes in tests/test_net_delay_live.py",
-)
 def test_the_delay_set_in_the_page_is_injected_and_measured(live_demo):  # noqa: F811
     console_port = find_free_ports(1)[0]
-    demo = live_demo("p2p", [], console_port=console_port)  # no --net-delay: the console's relay, at none
+    demo = live_demo("p2p", ["--rate", str(LOOP_RATE_HZ)], console_port=console_port)  # the console's relay, at none
     demo.wait_engaged()
     assert demo.relay_status("wheel").detail.startswith("up=none down=none")
     baseline = demo.window("none", 0.0)

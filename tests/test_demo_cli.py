@@ -274,3 +274,11 @@ def test_a_window_the_wheel_spent_in_its_safe_state_is_reported_with_the_trips_t
     assert _why_safe(tracking) == "tripped: tracking_error"
     assert _why_safe(wheel("fault", trips_overspeed=0.0, watchdog_trips=2.0)) == "fault: watchdog"
     assert _why_safe(wheel("fault")) == "fault: no cause counted"
+
+
+def test_a_fast_loop_on_a_small_machine_gets_a_word_about_the_browser():
+    from sbw.commands_demo import _crowded_browser_hint
+
+    assert "--rate 500" in _crowded_browser_hint(1000.0, 2)
+    assert _crowded_browser_hint(1000.0, 4) is None
+    assert _crowded_browser_hint(500.0, 2) is None
