@@ -198,7 +198,7 @@ def test_the_json_has_rows_bounds_and_tolerated_of_the_stated_types(cli):
     pid = {r["delay_s"]: r for r in p["rows"] if r["controller"] == "pid"}
     assert pid[0.02]["lost"] and pid[0.02]["max_error_deg"] < 90.0  # PID loses the wheel at 20 ms (README)
     assert p["tolerated"]["pid"] == 0.0
-    assert "sweep" in proc.stderr  # the progress bar
+    assert all(line.startswith("sweep") for line in proc.stderr.splitlines())  # at most the progress bar (after 1 s)
 
 
 def test_the_figure_is_a_real_png(cli):
