@@ -43,9 +43,18 @@ def build_core(args: argparse.Namespace) -> ControllerCore:
         args.controller,
         parse_gains(args.gain),
         estimator=EstimatorParams(model=args.estimator),
-        params=ControllerLoopParams(streams=streams),
+        params=ControllerLoopParams(streams=streams, torque_limit_nm=_law_torque_limit(args)),
         preset=args.preset,
     )
+
+
+def _law_torque_limit(args: argparse.Namespace) -> float | None:
+    """The law's output limit: the wheel actuator's (``--torque-limit``), none with ``--no-actuator-limits``."""
+    if args.no_actuator_limits:
+        return None
+    if not args.torque_limit > 0.0:
+        raise ValueError(f"--torque-limit must be positive, got {args.torque_limit}")
+    return args.torque_limit
 
 
 def run(args: argparse.Namespace, stop: threading.Event) -> int:

@@ -10,6 +10,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+ACTUATOR_TORQUE_LIMIT_NM = 40.0  # the wheel actuator's limit (wheel_node.actuator), which the law must know too
+
 
 @dataclass(frozen=True, slots=True)
 class Reference:

@@ -11,6 +11,7 @@ import importlib
 import sys
 from collections.abc import Callable
 
+from foundation.signals import ACTUATOR_TORQUE_LIMIT_NM
 from foundation.zenoh_settings import LOOPBACK, ROUTER_PORT, ZenohSettings, add_zenoh_args
 
 CONTROLLERS = (
@@ -123,6 +124,14 @@ def controller_args(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--max-angle", type=float, default=10.0, help="a reference or measured angle beyond this is implausible, rad"
     )
+    p.add_argument(
+        "--torque-limit",
+        type=float,
+        default=ACTUATOR_TORQUE_LIMIT_NM,
+        help="the law's torque limit, Nm: the wheel actuator's, so the law knows the torque it gets (default "
+        f"{ACTUATOR_TORQUE_LIMIT_NM:g}, the wheel's)",
+    )
+    p.add_argument("--no-actuator-limits", action="store_true", help="the law unlimited, as a wheel run with this flag")
     add_e2e_arg(p)
 
 

@@ -110,13 +110,13 @@ def node_commands(
     age, samples = wheel_limits
     fresh = ["--e2e-max-age", repr(age)]  # a path's delay may vary by as much as the loop delay the limits cover
     limits = ["--max-command-age", repr(age), "--remembered-samples", str(samples), *fresh]
-    actuator = ["--no-actuator-limits"] if args.no_actuator_limits else []
+    actuator = ["--no-actuator-limits"] if args.no_actuator_limits else []  # the wheel's and the law's alike
     playout = getattr(args, "playout_delay", 0.0)  # the wheel's play-out buffer (sbw demo --playout-delay)
     wheel = ["wheel", "--rate", str(args.rate), "--initial-angle", str(args.initial_angle), *limits, *actuator]
     wheel += ["--playout-delay", repr(playout)] if playout else []
     commands = {
         "wheel": [*wheel, *rt, *common],
-        "controller": ["controller", *law, *gains, "--estimator", args.estimator, *fresh, *rt, *common],
+        "controller": ["controller", *law, *gains, "--estimator", args.estimator, *actuator, *fresh, *rt, *common],
         "handwheel": ["handwheel", "--profile", args.profile, "--rate", str(args.rate), *rt, *common],
     }
     if not args.no_console:

@@ -15,6 +15,7 @@ import math
 from dataclasses import dataclass
 
 from foundation.jit import njit
+from foundation.signals import ACTUATOR_TORQUE_LIMIT_NM
 
 
 @dataclass(frozen=True, slots=True)
@@ -30,7 +31,7 @@ class ActuatorLimits:
 
     @classmethod
     def realistic(cls) -> ActuatorLimits:
-        return cls(torque_limit_nm=40.0, rate_limit_nm_s=20_000.0)
+        return cls(torque_limit_nm=ACTUATOR_TORQUE_LIMIT_NM, rate_limit_nm_s=20_000.0)
 
 
 @njit
