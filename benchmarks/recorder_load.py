@@ -3,7 +3,7 @@
 Starts the wheel, controller and hand-wheel nodes (SCHED_FIFO ``--rt-priority``)
 as ``sbw demo`` does, then alternates windows of ``--duration`` s without and
 with a recorder (``sbw record``, a process of its own at normal priority, as
-``sbw demo --record`` starts it), ``--rounds`` times, so that slow
+``sbw demo --record`` starts it; ``--recorder-rt-priority`` for another), ``--rounds`` times, so that slow
 drifts of a shared machine fall on both sides alike. Per side: the wheel's
 deadline-miss ratio and sample-to-actuation delay (its own clock), and for the
 recorder its CPU time, the messages and bytes it wrote per second and any gap
@@ -51,7 +51,7 @@ def cpu_seconds(pid: int) -> float:
 def recorded_window(observer: Observer, ports: Ports, vehicle: str, path: Path, args: argparse.Namespace) -> dict:
     recorder = ProcessGroup()
     settings = observer_settings("p2p", ports)
-    command = ["record", "-o", str(path), "--vehicle", vehicle]  # as sbw demo --record starts it
+    command = ["record", "-o", str(path), "--vehicle", vehicle, "--rt-priority", str(args.recorder_rt_priority)]
     child = recorder.start("recorder", [*command, *settings.as_flags()], describe(settings))
     try:
         deadline = time.monotonic() + 90.0  # a loaded machine starts a Python process slowly
@@ -93,6 +93,12 @@ def main() -> int:
     parser.add_argument("--duration", type=float, default=20.0, help="seconds per window (default 20)")
     parser.add_argument("--rounds", type=int, default=3, help="pairs of windows without/with (default 3)")
     parser.add_argument("--rt-priority", type=int, default=50, help="SCHED_FIFO priority of wheel and controller")
+    parser.add_argument(
+        "--recorder-rt-priority",
+        type=int,
+        default=0,
+        help="the recorder's SCHED_FIFO priority (default 0: normal, as sbw demo --record starts it)",
+    )
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     base = free_port_block(5)

@@ -222,9 +222,10 @@ def test_the_recording_says_what_produced_it(recorded):
 
 @pytest.mark.xfail(
     strict=False,
-    reason="open (issue 10): a recorder started beside the running real-time nodes, at normal priority, falls "
-    "behind on this 2-core machine and a SIGKILL loses its backlog (8.1 s measured at load ~8, 9.1 s at ~15; "
-    "0.40 s before the hand-wheel ran real-time)",
+    reason="open (issue 10): a recorder started beside the running real-time nodes at normal priority falls behind "
+    "on this 2-core machine and a SIGKILL loses its backlog (3.3 s on a quiet machine, 8-9 s under load); at "
+    "SCHED_FIFO 40 it lost 0.31-0.45 s, but then one of the two recorders dropped 1-2 of ~60 000 messages "
+    "another subscriber received in 4 of 5 runs (measured by hand; the lossless recording comes first)",
 )
 def test_a_sigkilled_recorder_leaves_a_file_that_reads_back_with_at_most_about_a_second_lost(recorded):
     killed, run = recorded.killed, recorded.run
