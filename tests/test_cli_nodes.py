@@ -123,3 +123,25 @@ def test_netdelay_bad_arguments_are_one_line_and_status_2(argv: list[str]) -> No
     )
     assert result.returncode == 2, result.stderr
     assert len(result.stderr.strip().splitlines()) == 1 and "error" in result.stderr, result.stderr
+
+
+def test_the_law_is_limited_to_the_wheel_actuators_torque_unless_both_are_unlimited() -> None:
+    from controller_node.node import build_core
+    from foundation.signals import ACTUATOR_TORQUE_LIMIT_NM
+    from wheel_node.actuator import ActuatorLimits
+
+    def law_limit(*flags: str) -> float | None:
+        return build_core(build_parser().parse_args(["controller", *flags])).params.torque_limit_nm
+
+    assert law_limit() == ACTUATOR_TORQUE_LIMIT_NM == ActuatorLimits.realistic().torque_limit_nm
+    assert law_limit("--torque-limit", "25") == 25.0
+    assert law_limit("--no-actuator-limits") is None
+    result = subprocess.run(
+        [sys.executable, "-m", "sbw", "controller", "--torque-limit", "-1"],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert result.returncode == 2 and len(result.stderr.strip().splitlines()) == 1, result.stderr
+    assert "--torque-limit must be positive" in result.stderr
