@@ -69,6 +69,7 @@ import numpy as np
 from controller_node.registry import make_controller, resolve_gains
 from sbw.cli import emit
 from sim.scenarios import Conditions, RunSpec, run
+from sim.sweep import json_number
 
 LOST_DEG = 45.0
 TOLERATED_RMS_DEG = 5.0
@@ -315,7 +316,8 @@ def compute_per_sample(delay_s: float, seconds: float) -> dict[str, float]:
             return out
 
         law.step = timed  # type: ignore[method-assign]
-        simulate(ClosedLoop(SbwPlant(), law, Sine(), command_delay=ConstantDelay(delay_s)), SimConfig(seconds))
+        loop = ClosedLoop(SbwPlant(), law, Sine(), command_delay=ConstantDelay(delay_s))
+        simulate(loop, SimConfig(seconds), engine="python")  # the Python tick calls the timed step (PID's kernel too)
         for clock, times in (("cpu", cpu), ("wall", wall)):
             steady = np.array(times[int(0.2 * len(times)) :]) / 1e3
             p50, p99 = (float(v) for v in np.percentile(steady, [50, 99]))
@@ -434,8 +436,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args(argv)
     payload = measure(args)
-    emit(payload, args.json, text)
+    emit(json_ready(payload) if args.json else payload, args.json, text)
     return 0 if payload["all_met"] else 1
+
+
+def json_ready(value: Any) -> Any:
+    """The payload with every non-finite number (a law with no tolerated delay, a row with no late window) None."""
+    if isinstance(value, dict):
+        return {k: json_ready(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [json_ready(v) for v in value]
+    return json_number(value)
 
 
 if __name__ == "__main__":
