@@ -127,7 +127,7 @@ def record(
         estimator=None if exact else estimator or VelocityEstimator(),
         command_delay=delay or NoDelay(),
     )
-    return simulate(loop, SimConfig(duration_s, PERIOD_S))
+    return simulate(loop, SimConfig(duration_s, PERIOD_S), engine="python")  # filterpy in the loop, as the nodes
 
 
 def samples_of(result: SimResult) -> Samples:
