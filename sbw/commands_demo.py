@@ -29,7 +29,7 @@ import os
 import sys
 import threading
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from foundation.delay_grammar import DELAY_HELP
 from sbw.cli_common import UsageError, emit
@@ -41,6 +41,12 @@ from sbw.commands_nodes import (
     add_playout_arg,
     add_rt_priority_arg,
 )
+
+if TYPE_CHECKING:
+    from foundation.messages import NodeStatus
+
+SAFE_STATES = ("tripped", "fault")  # the wheel's safe states: no command of ours applied
+CROWDED_CORES = 2  # the 1 kHz loop takes ~1.7 cores (README "Two commands": the page's connection, measured)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -172,10 +178,6 @@ def _measure(args: argparse.Namespace, observer: Any, stop: threading.Event) -> 
     return result
 
 
-SAFE_STATES = ("tripped", "fault")
-CROWDED_CORES = 2  # the 1 kHz loop takes ~1.7 cores (README "Quick start": the page's connection, measured)
-
-
 def _crowded_browser_hint(rate_hz: float, cores: int) -> str | None:
     """A word for the operator whose browser shares a small machine with a fast loop, or None."""
     if cores > CROWDED_CORES or rate_hz < 1000.0:
@@ -186,7 +188,7 @@ def _crowded_browser_hint(rate_hz: float, cores: int) -> str | None:
     )
 
 
-def _why_safe(wheel: Any) -> str:
+def _why_safe(wheel: NodeStatus) -> str:
     """The wheel's safe state and the trips its counters name, e.g. "tripped: tracking_error"."""
     causes = [name.removeprefix("trips_") for name, n in wheel.counters.items() if name.startswith("trips_") and n]
     causes += ["watchdog"] * bool(wheel.counters.get("watchdog_trips"))
