@@ -124,6 +124,7 @@ class Message:
 # for the timeout), left by the next valid command; tripped: the safe state latched by loss-of-control
 # detection, left only after an operator's ArmCommand (wheel_node.wheel).
 WatchdogState = Literal["waiting", "engaged", "fault", "tripped"]
+SAFE_STATES: tuple[WatchdogState, ...] = ("fault", "tripped")  # the actuator shorted: no command applied
 
 
 @dataclass(frozen=True, slots=True)

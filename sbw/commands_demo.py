@@ -45,7 +45,6 @@ from sbw.commands_nodes import (
 if TYPE_CHECKING:
     from foundation.messages import NodeStatus
 
-SAFE_STATES = ("tripped", "fault")  # the wheel's safe states: no command of ours applied
 CROWDED_CORES = 2  # the 1 kHz loop takes ~1.7 cores (README "Two commands": the page's connection, measured)
 
 
@@ -149,6 +148,7 @@ def _supervise(args: argparse.Namespace, demo: Any, stop: threading.Event) -> di
 
 
 def _measure(args: argparse.Namespace, observer: Any, stop: threading.Event) -> dict[str, Any]:
+    from foundation.messages import SAFE_STATES
     from sbw.evaluation import deadline_miss_ratio, e2e_deadline_miss_ratio, engaged, live_run
 
     before = observer.status("wheel")

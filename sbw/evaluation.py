@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from foundation.messages import NodeStatus, TorqueCommand, WheelState
+from foundation.messages import SAFE_STATES, NodeStatus, TorqueCommand, WheelState
 from sim.replay import ReplayInputs
 
 
@@ -146,7 +146,7 @@ def safe_state_transitions(states: Sequence[WheelState]) -> list[SafeStateTransi
     stamps = {s.seq: s.stamp_ns for s in ordered}
     out = []
     for prev, cur in itertools.pairwise(ordered):
-        if prev.watchdog == "engaged" and cur.watchdog in ("fault", "tripped") and prev.applied_sample_seq in stamps:
+        if prev.watchdog == "engaged" and cur.watchdog in SAFE_STATES and prev.applied_sample_seq in stamps:
             applied = stamps[prev.applied_sample_seq] + round(prev.loop_delay_s * 1e9)
             out.append(SafeStateTransition(applied, cur.stamp_ns, cur.watchdog))
     return out
