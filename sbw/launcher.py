@@ -20,7 +20,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Literal, TextIO
 
-from foundation.zenoh_settings import LOOPBACK, Ports, ZenohSettings, loopback_mesh
+from foundation.zenoh_settings import LOOPBACK, PROMPT_CONNECT_RETRY, Ports, ZenohSettings, loopback_mesh
 
 Topology = Literal["p2p", "routed"]
 
@@ -32,10 +32,10 @@ def node_settings(topology: Topology, node: str, ports: Ports) -> ZenohSettings:
 
 
 def observer_settings(topology: Topology, ports: Ports) -> ZenohSettings:
-    """A peer (p2p) or client (routed) that connects and listens nowhere."""
+    """A peer (p2p) or client (routed) that connects and listens nowhere; in p2p, to nodes that may not be up yet."""
     if topology == "p2p":
         endpoints = tuple(f"tcp/{LOOPBACK}:{port}" for port in ports.mesh().values())
-        return ZenohSettings(mode="peer", connect=endpoints, no_multicast_scouting=True)
+        return ZenohSettings(mode="peer", connect=endpoints, cfg=(PROMPT_CONNECT_RETRY,), no_multicast_scouting=True)
     return node_settings(topology, "observer", ports)
 
 

@@ -1,18 +1,26 @@
 """Recording a real 20 s loop at 1 kHz: nothing lost, every message valid, a SIGKILLed recorder, report, replay.
 
-One run is shared by the module (a module-scoped fixture): ``sbw demo --duration
-20 --record run.mcap`` (its recorder, an ``sbw record`` child, starts before the
-nodes), a second recorder, ``sbw record -o killed.mcap``, started once the loop
-runs and SIGKILLed 8 s after its first flush, and the test's own plain subscriber to
-``sbw/<vehicle>/**`` (Zenoh's FIFO, read after the run). The tests then read both files back: per channel the
-messages equal the source's sequence span with no gap (a message no subscriber
-received, one the publisher dropped under CPU starvation with its latest-value
-``CongestionControl.DROP``, is reported and must stay rare; one the test's
-subscriber received and the recording lacks fails the test); every
-channel has a JSON Schema and every message validates (the Foxglove ones also
-as foxglove-sdk's own types); the killed file reads back without its footer,
-with at most about a second lost; ``sbw report`` and ``sbw sim replay`` work on
-both; the replay's RMS error is within 15 % of the recorded one.
+Two live runs, each shared by the module (module-scoped fixtures), each with
+the test's own plain subscriber to ``sbw/<vehicle>/**`` (Zenoh's FIFO, read
+after the run):
+
+- ``recorded``: ``sbw demo --duration 20 --record run.mcap`` (its recorder, an
+  ``sbw record`` child, starts before the nodes and sees them come up). Per
+  channel the messages equal the source's sequence span with no gap (a message
+  no subscriber received, one the publisher dropped under CPU starvation with
+  its latest-value ``CongestionControl.DROP``, is reported and must stay rare;
+  one the test's subscriber received and the recording lacks fails the test);
+  every channel has a JSON Schema and every message validates (the Foxglove
+  ones also as foxglove-sdk's own types).
+- ``killed``: the same demo without ``--record``, and ``sbw record -o
+  killed.mcap`` started once the loop runs and SIGKILLed 8 s after its first
+  flush: the file reads back without its footer, with at most about a second
+  lost. A run of its own: two recorders beside the 1 kHz nodes starved each
+  other on this 2-core machine, and the first lost 6-12 s of wheel states in
+  two of two runs (measured on a quiet machine).
+
+``sbw report`` and ``sbw sim replay`` work on both files; the replay's RMS error
+is within 15 % of the recorded one.
 """
 
 from __future__ import annotations
@@ -26,6 +34,7 @@ import subprocess
 import sys
 import time
 import uuid
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -50,14 +59,24 @@ pytestmark = [pytest.mark.zenoh, pytest.mark.slow]
 
 
 @dataclass
-class RecordedRun:
-    run: McapContents
-    killed: McapContents
-    demo: dict  # the demo's own --json summary of the same run
+class LiveRun:
+    demo: dict  # the demo's own --json summary of the run
     vehicle: str
-    killed_at_ns: int  # wall clock
     folder: Path
-    seen: dict[str, set[int]]  # per key, the sequence numbers the test's own subscriber received
+    seen: dict[str, dict[int, int]]  # per key, what the test's own subscriber received: seq -> its stamp_ns (monotonic)
+    common: list[str]  # the --port-base and --vehicle every process of the run shares
+
+
+@dataclass
+class RecordedRun(LiveRun):
+    run: McapContents  # sbw demo --record: started before the nodes, stopped after them
+
+
+@dataclass
+class KilledRecording(LiveRun):
+    killed: McapContents  # sbw record, started once the loop ran, SIGKILLed
+    killed_at_ns: int  # wall clock (the recorder's log times)
+    killed_at_monotonic_ns: int  # the sources' stamps
 
 
 def sbw(*args: str, timeout: float = 300.0) -> subprocess.CompletedProcess[str]:
@@ -83,50 +102,80 @@ def stderr_of(folder: Path, name: str) -> str:
     return (folder / f"{name}.err").read_text(errors="replace")
 
 
-@pytest.fixture(scope="module")
-def recorded(tmp_path_factory) -> RecordedRun:
-    folder = tmp_path_factory.mktemp("recorded")
+def stop_group(process: subprocess.Popen[bytes]) -> None:
+    with contextlib.suppress(ProcessLookupError):
+        os.killpg(process.pid, signal.SIGKILL)
+    process.wait(10.0)
+
+
+def live_demo(folder: Path, demo_args: list[str], once_closed: Callable[[LiveRun], None] | None = None) -> LiveRun:
+    """``sbw demo --duration 20 --json --no-console`` plus ``demo_args``, watched by the test's own subscriber.
+
+    ``once_closed`` runs once the demo says the loop closed (it may start and stop processes of its own).
+    """
     base = find_free_ports(5)[0]
     vehicle = f"rec{os.getpid()}x{uuid.uuid4().hex[:10]}"
     common = ["--port-base", str(base), "--vehicle", vehicle]
     session = open_session(observer_settings("p2p", Ports(base)), "observer")  # the test's own subscriber:
     subscriber = session.declare_subscriber(Keys(vehicle).everything, zenoh.handlers.FifoChannel(1 << 18))  # read after
-    run_args = ["demo", "--duration", str(DURATION_S), "--json", "--no-console", "--record", str(folder / "run.mcap")]
-    demo = spawn([*run_args, *common], folder, "demo")
-    kill_args = ["record", "-o", str(folder / "killed.mcap"), "--flush-period", str(FLUSH_PERIOD_S)]
-    killed = None
+    demo = spawn(["demo", "--duration", str(DURATION_S), "--json", "--no-console", *demo_args, *common], folder, "demo")
     try:
         deadline = time.monotonic() + 90.0
         while "loop closed" not in stderr_of(folder, "demo"):
             assert demo.poll() is None and time.monotonic() < deadline, stderr_of(folder, "demo")[-3000:]
             time.sleep(0.1)
-        killed = spawn([*kill_args, *common], folder, "killed")  # once the loop runs: the nodes start unhurried
-        deadline = time.monotonic() + 60.0
-        while not (folder / "killed.mcap").exists() or (folder / "killed.mcap").stat().st_size < 50_000:
-            assert killed.poll() is None and time.monotonic() < deadline, stderr_of(folder, "killed")[-3000:]
-            time.sleep(0.05)  # it has flushed the loop's messages: count the seconds from here
-        time.sleep(KILL_AFTER_S)
-        assert killed.poll() is None, stderr_of(folder, "killed")[-3000:]
-        killed_at_ns = time.time_ns()
-        killed.send_signal(signal.SIGKILL)
-        killed.wait(10.0)
+        run = LiveRun({}, vehicle, folder, {}, common)
+        if once_closed is not None:
+            once_closed(run)
         code = demo.wait(DURATION_S + 90.0)
         assert code == 0, stderr_of(folder, "demo")[-3000:]
-        result = json.loads((folder / "demo.out").read_text())
-        seen: dict[str, set[int]] = {}
+        run.demo = json.loads((folder / "demo.out").read_text())
         while (sample := subscriber.try_recv()) is not None:
             with contextlib.suppress(ValueError, KeyError, TypeError):
-                seen.setdefault(str(sample.key_expr), set()).add(json.loads(sample.payload.to_bytes())["seq"])
+                body = json.loads(sample.payload.to_bytes())
+                run.seen.setdefault(str(sample.key_expr), {})[body["seq"]] = body["stamp_ns"]
         subscriber.undeclare()
-        run, killed_file = read_mcap(folder / "run.mcap"), read_mcap(folder / "killed.mcap")
-        return RecordedRun(run, killed_file, result, vehicle, killed_at_ns, folder, seen)
+        return run
     finally:
-        for process in (p for p in (demo, killed) if p is not None):
-            with contextlib.suppress(ProcessLookupError):
-                os.killpg(process.pid, signal.SIGKILL)
-            process.wait(10.0)
+        stop_group(demo)
         with contextlib.suppress(zenoh.ZError):  # after the processes, so they are stopped whatever happens here
             session.close()
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory) -> RecordedRun:
+    folder = tmp_path_factory.mktemp("recorded")
+    live = live_demo(folder, ["--record", str(folder / "run.mcap")])
+    return RecordedRun(**vars(live), run=read_mcap(folder / "run.mcap"))
+
+
+@pytest.fixture(scope="module")
+def killed(tmp_path_factory) -> KilledRecording:
+    folder = tmp_path_factory.mktemp("killed")
+    path = folder / "killed.mcap"
+    killed_at: list[tuple[int, int]] = []  # wall clock, monotonic
+
+    def record_then_kill(live: LiveRun) -> None:  # once the loop runs: the nodes start unhurried
+        args = ["record", "-o", str(path), "--flush-period", str(FLUSH_PERIOD_S), *live.common]
+        recorder = spawn(args, folder, "rec")
+        try:
+            deadline = time.monotonic() + 60.0
+            while not path.exists() or path.stat().st_size < 50_000:
+                assert recorder.poll() is None and time.monotonic() < deadline, stderr_of(folder, "rec")[-3000:]
+                time.sleep(0.05)  # it has flushed the loop's messages: count the seconds from here
+            time.sleep(KILL_AFTER_S)
+            assert recorder.poll() is None, stderr_of(folder, "rec")[-3000:]
+            killed_at.append((time.time_ns(), time.monotonic_ns()))
+            recorder.send_signal(signal.SIGKILL)
+            recorder.wait(10.0)
+        finally:
+            stop_group(recorder)
+
+    live = live_demo(folder, [], record_then_kill)
+    wall_ns, monotonic_ns = killed_at[0]
+    return KilledRecording(
+        **vars(live), killed=read_mcap(path), killed_at_ns=wall_ns, killed_at_monotonic_ns=monotonic_ns
+    )
 
 
 def sequences(contents: McapContents) -> dict[str, list[int]]:
@@ -160,7 +209,7 @@ def test_a_20_s_loop_at_1_khz_is_recorded_with_no_message_lost(recorded):
     source_drops = {}
     for topic, seqs in sorted(sequences(run).items()):
         missing = gaps(seqs)
-        seen = recorded.seen.get(topic, set())
+        seen = set(recorded.seen.get(topic, {}))
         print(
             f"  {len(seqs):>7}  seq {seqs[0]}..{seqs[-1]}  {topic}" + (f"  ({len(missing)} missing)" if missing else "")
         )
@@ -184,8 +233,8 @@ def test_a_20_s_loop_at_1_khz_is_recorded_with_no_message_lost(recorded):
     assert json.loads(summary["channels"]) == {c.topic: len(c.messages) for c in run.channels}
 
 
-def test_every_channel_has_a_schema_and_every_message_validates(recorded):
-    for contents in (recorded.run, recorded.killed):
+def test_every_channel_has_a_schema_and_every_message_validates(recorded, killed):
+    for contents in (recorded.run, killed.killed):
         assert invalid_messages(contents) == [], contents.path
         for channel in contents.channels:  # receive order: log times never go back within a channel
             times = [m.log_time_ns for m in channel.messages]
@@ -202,7 +251,7 @@ def test_every_channel_has_a_schema_and_every_message_validates(recorded):
     assert nodes_lines, log  # the nodes' own log lines (NodeLog), as printed on their stderr
 
 
-def test_the_recording_says_what_produced_it(recorded):
+def test_the_recording_says_what_produced_it(recorded, killed):
     meta = recorded.run.metadata
     run = meta["sbw.run"]
     assert {k: run[k] for k in ("controller", "preset", "profile", "topology", "injected_delay")} == {
@@ -216,41 +265,41 @@ def test_the_recording_says_what_produced_it(recorded):
     assert "--record" in run["command_line"]
     assert meta["sbw.provenance"]["host"] and meta["sbw.provenance"]["version.mcap"].startswith("1.")
     assert float(meta["sbw.recording"]["flush_period_s"]) == 0.5
-    assert "sbw.recording_summary" not in recorded.killed.metadata  # it never closed
-    assert recorded.killed.metadata["sbw.run"]["recorded_by"] == "sbw record"
+    assert "sbw.recording_summary" not in killed.killed.metadata  # it never closed
+    assert killed.killed.metadata["sbw.run"]["recorded_by"] == "sbw record"
 
 
 @pytest.mark.xfail(
     strict=False,
     reason="open (issue 10): a recorder started beside the running real-time nodes at normal priority falls behind "
-    "on this 2-core machine and a SIGKILL loses its backlog (3.3 s on a quiet machine, 8-9 s under load); at "
-    "SCHED_FIFO 40 it lost 0.31-0.45 s, but then one of the two recorders dropped 1-2 of ~60 000 messages "
+    "on this 2-core machine and a SIGKILL loses its backlog (3.3-6.8 s on a quiet machine, 8-9 s under load); at "
+    "SCHED_FIFO 40 it lost 0.31-0.45 s, but then one of two recorders dropped 1-2 of ~60 000 messages "
     "another subscriber received in 4 of 5 runs (measured by hand; the lossless recording comes first)",
 )
-def test_a_sigkilled_recorder_leaves_a_file_that_reads_back_with_at_most_about_a_second_lost(recorded):
-    killed, run = recorded.killed, recorded.run
-    assert killed.truncated and killed.stopped_because
-    last_ns = max(m.log_time_ns for c in killed.channels for m in c.messages)
-    loss_s = (recorded.killed_at_ns - last_ns) / 1e9
-    wheel = f"sbw/{recorded.vehicle}/wheel/state"
-    kept = {json.loads(m.data)["seq"] for m in killed.channel(wheel).messages}
+def test_a_sigkilled_recorder_leaves_a_file_that_reads_back_with_at_most_about_a_second_lost(killed):
+    file = killed.killed
+    assert file.truncated and file.stopped_because
+    last_ns = max(m.log_time_ns for c in file.channels for m in c.messages)
+    loss_s = (killed.killed_at_ns - last_ns) / 1e9
+    wheel = f"sbw/{killed.vehicle}/wheel/state"
+    kept = {json.loads(m.data)["seq"] for m in file.channel(wheel).messages}
+    last_stamp_ns = last_ns - killed.killed_at_ns + killed.killed_at_monotonic_ns  # on the sources' clock
+    seen = killed.seen[wheel]
     lost = [
-        m
-        for m in run.channel(wheel).messages
-        if last_ns < m.log_time_ns <= recorded.killed_at_ns and json.loads(m.data)["seq"] not in kept
+        seq for seq, stamp in seen.items() if last_stamp_ns < stamp <= killed.killed_at_monotonic_ns and seq not in kept
     ]
     print(
-        f"\nSIGKILL: {killed.message_count} messages read back ({killed.stopped_because}); the last one "
-        f"{loss_s:.3f} s before the kill; the full recording has {len(lost)} wheel states after it"
+        f"\nSIGKILL: {file.message_count} messages read back ({file.stopped_because}); the last one "
+        f"{loss_s:.3f} s before the kill; the test's subscriber received {len(lost)} wheel states after it"
     )
     assert 0.0 <= loss_s <= MAX_LOSS_S
     assert len(kept) > KILL_AFTER_S * 1000 * 0.8
-    full = sequences(run)
-    for topic, seqs in sequences(killed).items():  # what it kept has no gap the full recording does not have
-        assert gaps(seqs) <= gaps(full[topic]), topic
+    for topic, seqs in sequences(file).items():  # what it kept has no gap where the test's subscriber has none
+        received = killed.seen.get(topic, {})
+        assert not {seq for seq in gaps(seqs) if seq in received}, topic
 
 
-def test_report_works_on_both_and_says_which_is_truncated(recorded):
+def test_report_works_on_both_and_says_which_is_truncated(recorded, killed):
     fig = recorded.folder / "figures"
     proc = sbw("report", str(recorded.run.path), "--json", "--figures", str(fig))
     assert proc.returncode == 0, proc.stderr
@@ -273,17 +322,17 @@ def test_report_works_on_both_and_says_which_is_truncated(recorded):
     assert report["watchdog_trips"] == 0 and report["rejected"] == {}
     assert 0.0 <= report["deadline_miss_ratio"] < 0.05
     assert all(Path(f).read_bytes()[:4] == b"\x89PNG" for f in report["figures"])
-    proc = sbw("report", str(recorded.killed.path), "--no-figures")
+    proc = sbw("report", str(killed.killed.path), "--no-figures")
     assert proc.returncode == 0, proc.stderr
     assert "TRUNCATED" in proc.stdout
-    proc = sbw("report", str(recorded.run.path), str(recorded.killed.path), "--json", "--no-figures")
+    proc = sbw("report", str(recorded.run.path), str(killed.killed.path), "--json", "--no-figures")
     assert proc.returncode == 0, proc.stderr
     assert [r["truncated"] for r in json.loads(proc.stdout)["runs"]] == [False, True]
 
 
-def test_replay_from_the_file_matches_the_recorded_run(recorded):
+def test_replay_from_the_file_matches_the_recorded_run(recorded, killed):
     results = {}
-    for name, contents in (("run", recorded.run), ("killed", recorded.killed)):
+    for name, contents in (("run", recorded.run), ("killed", killed.killed)):
         proc = sbw("sim", "replay", str(contents.path), "--json")
         assert proc.returncode == 0, proc.stderr
         results[name] = r = json.loads(proc.stdout)
