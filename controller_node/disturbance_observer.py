@@ -43,6 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from controller_node.prediction import map_position, map_slope, map_value, predict_state
+from foundation.jit import njit
 
 TH, V, D0, RATE, B = 0, 1, 2, 3, 4  # indices into z; the map's weights follow
 W = 5
@@ -157,64 +158,123 @@ class DisturbanceObserver:
     def propagate(self, h: float, torque_before: float, switch_s: float, torque_after: float) -> None:
         """Eq. (P3)-(P4) over an interval of h: ``torque_before`` until ``switch_s`` into it, then ``torque_after``."""
         p = self.params
-        z, cov = self.z, self.cov
-        b, damping = float(z[B]), self.damping
-        weights = z[W:].tolist()
-        scale, spacing = p.map_scale_rad_s, p.map_spacing
-        th0, v0, d0, rate = float(z[TH]), float(z[V]), float(z[D0]), float(z[RATE])
-        # mean: the model's integrator on each constant-torque piece
-        th, v, inertia = th0, v0, 1.0 / b
-        if switch_s > 0.0:
-            first = switch_s
-            th, v = predict_state(th, v, (torque_before,), first, inertia, damping, d0, rate, weights, scale, spacing)
-        if h - switch_s > 0.0:
-            offset = d0 + rate * switch_s
-            rest = h - switch_s
-            th, v = predict_state(th, v, (torque_after,), rest, inertia, damping, offset, rate, weights, scale, spacing)
-        z[TH], z[V], z[D0] = th, v, d0 + h * rate
-        # covariance: F = I + E, E nonzero in the rows of th, th', d0 and the columns ``cols`` only:
-        # F P F' = P + E P + (E P)' + E P E'
-        mean_torque = (torque_before * switch_s + torque_after * (h - switch_s)) / h
-        index, frac = map_position(v0, scale, spacing, p.map_knots)
-        net = mean_torque - damping * v0 - d0 - map_value(v0, weights, scale, spacing)
-        slope = map_slope(v0, weights, scale, spacing)
-        cols = [V, D0, B, RATE, W + index, W + index + 1]
-        row_v = (-h * b * (damping + slope), -h * b, h * net, 0.0, -h * b * (1.0 - frac), -h * b * frac)
-        e = np.array(
-            [
-                (h, *(0.5 * h * c for c in row_v[1:])),  # th: h th', and h/2 times the th' row's other terms
-                row_v,
-                (0.0, 0.0, 0.0, h, 0.0, 0.0),  # d0: h d0'
-            ]
+        propagate_kernel(
+            self.z,
+            self.cov,
+            self._noise,
+            self._prior,
+            h,
+            torque_before,
+            switch_s,
+            torque_after,
+            self.damping,
+            p.map_scale_rad_s,
+            p.map_spacing,
+            p.acceleration_psd,
         )
-        ep = e @ cov[cols]  # (E P)[:3]
-        cov[:3] += ep
-        cov[:, :3] += ep.T
-        cov[:3, :3] += ep[:, cols] @ e.T
-        q = p.acceleration_psd
-        cov[TH, TH] += q * h**3 / 3.0
-        cov[TH, V] += q * h * h / 2.0
-        cov[V, TH] += q * h * h / 2.0
-        diag = cov.reshape(-1)[:: len(z) + 1]  # a view of the diagonal; growth stops at the prior
-        diag += np.minimum(self._noise * h, np.maximum(self._prior - diag, 0.0))
 
     def correct(self, angle: float, velocity: float) -> None:
         """The EKF update with the sample: angle (encoder) or angle and velocity (exact, ``velocity`` not NaN)."""
         p = self.params
-        z, cov = self.z, self.cov
         if math.isnan(velocity):
-            gain = cov[:, TH] / (cov[TH, TH] + p.angle_std_rad**2)  # K = P H' / (H P H' + R)
-            z += gain * (angle - z[TH])
-            cov -= np.outer(gain, cov[TH])  # P = P - K H P
-        else:  # H = [I_2 0]: S = P[:2, :2] + R inverted in closed form
-            s00 = cov[TH, TH] + p.exact_angle_std_rad**2
-            s11 = cov[V, V] + p.exact_velocity_std_rad_s**2
-            s01 = cov[TH, V]
-            det = s00 * s11 - s01 * s01
-            gain = cov[:, :2] @ np.array([[s11, -s01], [-s01, s00]]) / det  # K = P H' S^-1
-            z += gain @ np.array([angle - z[TH], velocity - z[V]])
-            cov -= gain @ cov[:2]
+            correct_angle_kernel(self.z, self.cov, angle, p.angle_std_rad**2)
+        else:
+            correct_state_kernel(
+                self.z, self.cov, angle, velocity, p.exact_angle_std_rad**2, p.exact_velocity_std_rad_s**2
+            )
         self.updates += 1
         if self.updates % 256 == 0:  # keep P symmetric against round-off
-            self.cov = cov = 0.5 * (cov + cov.T)
+            self.cov = 0.5 * (self.cov + self.cov.T)
+        z = self.z
         z[B] = min(max(z[B], self._b_range[0]), self._b_range[1])
+
+
+# -- the filter's equations, compiled (foundation.jit): z and P are updated in place ---------------------------
+
+
+@njit
+def propagate_kernel(
+    z: np.ndarray,
+    cov: np.ndarray,
+    noise: np.ndarray,
+    prior: np.ndarray,
+    h: float,
+    torque_before: float,
+    switch_s: float,
+    torque_after: float,
+    damping: float,
+    scale: float,
+    spacing: float,
+    acceleration_psd: float,
+) -> None:
+    """Eqs. (P3)-(P4) over h: the mean by the model's integrator on each constant-torque piece, then P."""
+    n = len(z)
+    weights = z[W:]
+    b = z[B]
+    th0, v0, d0, rate = z[TH], z[V], z[D0], z[RATE]
+    th, v, inertia = th0, v0, 1.0 / b
+    piece = np.empty(1)
+    if switch_s > 0.0:
+        piece[0] = torque_before
+        th, v = predict_state(th, v, piece, switch_s, inertia, damping, d0, rate, weights, scale, spacing)
+    if h - switch_s > 0.0:
+        piece[0] = torque_after
+        offset = d0 + rate * switch_s
+        th, v = predict_state(th, v, piece, h - switch_s, inertia, damping, offset, rate, weights, scale, spacing)
+    # covariance: F = I + E, E nonzero in the rows of th, th', d0 and the columns ``cols`` only:
+    # F P F' = P + E P + (E P)' + E P E'
+    mean_torque = (torque_before * switch_s + torque_after * (h - switch_s)) / h
+    index, frac = map_position(v0, scale, spacing, n - W)
+    net = mean_torque - damping * v0 - d0 - map_value(v0, weights, scale, spacing)
+    slope = map_slope(v0, weights, scale, spacing)
+    z[TH], z[V], z[D0] = th, v, d0 + h * rate
+    cols = np.array((V, D0, B, RATE, W + index, W + index + 1))
+    e = np.zeros((3, 6))
+    e[1, 0], e[1, 1], e[1, 2] = -h * b * (damping + slope), -h * b, h * net
+    e[1, 4], e[1, 5] = -h * b * (1.0 - frac), -h * b * frac
+    e[0, 0] = h  # th: h th', and h/2 times the th' row's other terms
+    for c in range(1, 6):
+        e[0, c] = 0.5 * h * e[1, c]
+    e[2, 3] = h  # d0: h d0'
+    ep = np.zeros((3, n))  # (E P)[:3]
+    for r in range(3):
+        for c in range(6):
+            if e[r, c] != 0.0:
+                ep[r] += e[r, c] * cov[cols[c]]
+    epe = np.zeros((3, 3))  # E P E'
+    for r in range(3):
+        for q in range(3):
+            for c in range(6):
+                epe[r, q] += ep[r, cols[c]] * e[q, c]
+    cov[:3] += ep
+    cov[:, :3] += ep.T
+    cov[:3, :3] += epe
+    q = acceleration_psd
+    cov[TH, TH] += q * h**3 / 3.0
+    cov[TH, V] += q * h * h / 2.0
+    cov[V, TH] += q * h * h / 2.0
+    for i in range(n):  # growth stops at the prior
+        cov[i, i] += min(noise[i] * h, max(prior[i] - cov[i, i], 0.0))
+
+
+@njit
+def correct_angle_kernel(z: np.ndarray, cov: np.ndarray, angle: float, angle_var: float) -> None:
+    """The EKF update with the encoder angle: K = P H' / (H P H' + R), P = P - K H P."""
+    gain = cov[:, TH] / (cov[TH, TH] + angle_var)
+    z += gain * (angle - z[TH])
+    cov -= np.outer(gain, cov[TH].copy())
+
+
+@njit
+def correct_state_kernel(
+    z: np.ndarray, cov: np.ndarray, angle: float, velocity: float, angle_var: float, velocity_var: float
+) -> None:
+    """The EKF update with the exact angle and velocity: H = [I_2 0], S = P[:2, :2] + R inverted in closed form."""
+    s00 = cov[TH, TH] + angle_var
+    s11 = cov[V, V] + velocity_var
+    s01 = cov[TH, V]
+    det = s00 * s11 - s01 * s01
+    gain_angle = (cov[:, TH] * s11 - cov[:, V] * s01) / det  # K = P H' S^-1, by column
+    gain_velocity = (cov[:, V] * s00 - cov[:, TH] * s01) / det
+    z += gain_angle * (angle - z[TH]) + gain_velocity * (velocity - z[V])
+    cov -= np.outer(gain_angle, cov[TH].copy()) + np.outer(gain_velocity, cov[V].copy())  # P = P - K H P

@@ -2,11 +2,14 @@
 
 ``law_step(law_id, ...)`` branches to the kernel a law class names (its
 ``kernel`` and ``law_id``); a new law adds its kernel here under a new id.
-``warm()`` compiles or loads every kernel (and the registry's laws) before a
-node engages, so nothing compiles inside the 1 kHz loop.
+``warm()`` compiles or loads every kernel (and the registry's laws, the
+predictor's prediction and observer among them) before a node engages, so
+nothing compiles inside the 1 kHz loop.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -17,7 +20,7 @@ from controller_node.base import limit_torque
 from controller_node.pid import pid_step
 from controller_node.registry import CONTROLLERS, make_controller
 from foundation.jit import njit
-from foundation.signals import Measurement, Reference
+from foundation.signals import Measurement, Reference, WheelSample
 
 
 @njit
@@ -52,3 +55,9 @@ def warm() -> None:
     for name in CONTROLLERS:
         make_controller(name).step(Measurement(0.1, 0.0), Reference(0.0, 0.0, 0.0), 1e-3)
     limit_torque(1.0, 2.0)
+    for velocity in (math.nan, 0.0):  # the predictor's observer and prediction: encoder angle, or exact state
+        law = make_controller("predictor")
+        for k in range(1, 5):  # each sample reports the previous command applied 2 ms after its sample
+            sample = WheelSample(k, k * 1e-3, 0.01 * k, velocity, k - 1, 2e-3)
+            law.step(Measurement(0.01 * k, 0.0, sample), Reference(0.1, 0.0, 0.0), 1e-3)
+        law.observer.disturbance(0.0)  # its conservative mode's feedforward

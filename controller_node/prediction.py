@@ -20,19 +20,22 @@ Over a step h with tau - d held, the linear part is integrated exactly
 
 and d is evaluated at the step's midpoint velocity (order 2). The
 torque is the mean of the zero-order-held torque schedule over each step.
-Written so that ``numba.njit`` can compile them unchanged (issue 12).
+Compiled (``foundation.jit``): the predictor's hot path, run up to 400 steps a
+sample; ``NUMBA_DISABLE_JIT=1`` runs them as plain Python.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 
 import numpy as np
+
+from foundation.jit import njit
 
 _SMALL = 1e-9
 
 
+@njit
 def map_position(velocity: float, scale: float, spacing: float, knots: int) -> tuple[int, float]:
     """The knot index i and fraction w in [0, 1] of th' on the map's grid: f = (1 - w) W[i] + w W[i+1]."""
     s = math.asinh(velocity / scale) / spacing + 0.5 * (knots - 1)
@@ -44,13 +47,15 @@ def map_position(velocity: float, scale: float, spacing: float, knots: int) -> t
     return i, s - i
 
 
+@njit
 def map_value(velocity: float, weights: np.ndarray, scale: float, spacing: float) -> float:
     """f(th') of eq. (P1): linear interpolation of the weights at th'."""
     i, w = map_position(velocity, scale, spacing, len(weights))
     return weights[i] + w * (weights[i + 1] - weights[i])
 
 
-def map_slope(velocity: float, weights: Sequence[float], scale: float, spacing: float) -> float:
+@njit
+def map_slope(velocity: float, weights: np.ndarray, scale: float, spacing: float) -> float:
     """df/dth' of eq. (P1) (0 beyond the end knots)."""
     knots = len(weights)
     s = math.asinh(velocity / scale) / spacing + 0.5 * (knots - 1)
@@ -60,6 +65,7 @@ def map_slope(velocity: float, weights: Sequence[float], scale: float, spacing: 
     return (weights[i + 1] - weights[i]) / (spacing * math.hypot(velocity, scale))
 
 
+@njit
 def exponential_coefficients(inertia: float, damping: float, h: float) -> tuple[float, float, float]:
     """(e^{-a h}, g1, g2) of eq. (P2) for a = B/J (the limits a -> 0 included)."""
     a = damping / inertia
@@ -70,6 +76,7 @@ def exponential_coefficients(inertia: float, damping: float, h: float) -> tuple[
     return decay, g1, (h - g1) / a
 
 
+@njit
 def torque_step_means(breaks: np.ndarray, torques: np.ndarray, edges: np.ndarray) -> np.ndarray:
     """Mean torque over each step [edges[k], edges[k+1]] (``edges`` increasing from 0).
 
@@ -78,21 +85,22 @@ def torque_step_means(breaks: np.ndarray, torques: np.ndarray, edges: np.ndarray
     """
     knots = np.append(breaks, max(edges[-1], breaks[-1]) + 1.0)
     cumulative = np.zeros(len(knots))
-    np.cumsum(torques * (knots[1:] - knots[:-1]), out=cumulative[1:])
+    cumulative[1:] = np.cumsum(torques * (knots[1:] - knots[:-1]))
     integral = np.interp(edges, knots, cumulative)
     return (integral[1:] - integral[:-1]) / (edges[1:] - edges[:-1])
 
 
+@njit
 def predict_state(
     angle: float,
     velocity: float,
-    torque_means: Sequence[float],
+    torque_means: np.ndarray,
     h: float,
     inertia: float,
     damping: float,
     offset: float,
     offset_rate: float,
-    weights: Sequence[float],
+    weights: np.ndarray,
     scale: float,
     spacing: float,
 ) -> tuple[float, float]:

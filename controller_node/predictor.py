@@ -293,16 +293,16 @@ class PredictorController(ControlLaw):
         torques = np.concatenate(([self._applied.torque], timeline.torque[pending]))
         steps = min(p.max_steps, max(1, math.ceil(horizon / p.prediction_step_s)))
         means = torque_step_means(breaks, torques, (horizon / steps) * np.arange(steps + 1.0))
-        return predict_state(  # lists: CPython indexes them several times faster than arrays
+        return predict_state(
             obs.angle,
             obs.velocity,
-            means.tolist(),
+            means,
             horizon / steps,
             obs.inertia,
             p.damping_nominal_nms,
             obs.offset,
             obs.offset_rate,
-            obs.weights.tolist(),
+            obs.weights,
             obs.params.map_scale_rad_s,
             obs.params.map_spacing,
         )

@@ -256,3 +256,41 @@ def test_loss_of_the_wheel_is_the_same_in_both_engines(stop):
     assert b.lost_at_s is not None
     assert (a.lost_at_s, a.lost_reason, a.diverged_at_s) == (b.lost_at_s, b.lost_reason, b.diverged_at_s)
     assert len(a.time) == len(b.time)
+
+
+_WARM_PROBE = """
+import json
+from controller_node import disturbance_observer as obs, prediction
+from controller_node.kernels import warm
+from foundation.delay import parse_delay
+from handwheel_node.profiles import Sine
+from controller_node.estimator import EstimatorParams, VelocityEstimator
+from controller_node.registry import make_controller
+from sim.closed_loop import ClosedLoop, SimConfig, simulate
+from wheel_node.plant import SbwPlant
+from wheel_node.sensor import Encoder
+kernels = (prediction.predict_state, prediction.torque_step_means, prediction.map_value,  # called from Python
+           obs.propagate_kernel, obs.correct_angle_kernel, obs.correct_state_kernel)
+warm()
+before = [len(k.signatures) for k in kernels]
+modes = set()
+for sensor in (None, Encoder()):  # exact state and the encoder: both observer updates
+    for delay in ("const:0.05", "const:1.5"):  # predicting, and beyond its range (the conservative mode)
+        law = make_controller("predictor")
+        loop = ClosedLoop(SbwPlant(), law, Sine(), command_delay=parse_delay(delay), sensor=sensor,
+                          estimator=VelocityEstimator(EstimatorParams(model="cv")) if sensor else None)
+        simulate(loop, SimConfig(2.0), engine="python")
+        modes.add(law.mode)
+print(json.dumps({"before": before, "after": [len(k.signatures) for k in kernels], "modes": sorted(modes)}))
+"""
+
+
+def test_the_controllers_warm_up_compiles_every_kernel_the_predictor_calls():
+    """Nothing compiles inside the 1 kHz loop: the node's ``warm()`` leaves the predictor no new signature."""
+    proc = subprocess.run(
+        [sys.executable, "-c", _WARM_PROBE], cwd=REPO, capture_output=True, text=True, timeout=900, check=True
+    )
+    counts = json.loads(proc.stdout)
+    assert all(n >= 1 for n in counts["before"]), counts
+    assert counts["after"] == counts["before"], counts
+    assert counts["modes"] == [0, 1], counts  # both the prediction and the conservative mode ran

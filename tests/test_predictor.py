@@ -113,7 +113,7 @@ def run_plant(t0: float, state: PlantState, torques: np.ndarray, params: PlantPa
 def test_prediction_with_the_true_model_matches_the_plant(horizon, t0, angle, velocity):
     """Eq. (P2) with d0, d0' and f taken from the plant: only the map's interpolation and the integrator differ."""
     truth = SbwPlant()
-    weights = [truth.friction(v) - truth.friction(0.0) for v in knot_velocities()]
+    weights = np.array([truth.friction(v) - truth.friction(0.0) for v in knot_velocities()])
     offset = truth.friction(0.0) + truth.disturbance(t0)
     rate = (truth.disturbance(t0 + 1e-3) - truth.disturbance(t0)) / 1e-3
     n = round(horizon / 1e-3)
@@ -121,9 +121,7 @@ def test_prediction_with_the_true_model_matches_the_plant(horizon, t0, angle, ve
     plant = run_plant(t0, PlantState(angle, velocity), torques)
     steps = math.ceil(horizon / PredictorParams().prediction_step_s)
     means = torque_step_means(1e-3 * np.arange(n), torques, grid(horizon, steps))
-    th, v = predict_state(
-        angle, velocity, means.tolist(), horizon / steps, 0.14, 0.8, offset, rate, weights, SCALE, SPACING
-    )
+    th, v = predict_state(angle, velocity, means, horizon / steps, 0.14, 0.8, offset, rate, weights, SCALE, SPACING)
     assert math.degrees(abs(th - plant.angle)) < 0.1
     assert abs(v - plant.velocity) < 0.01
 
@@ -177,13 +175,13 @@ def test_prediction_with_the_learned_model_matches_the_plant(params):
             k = start + 1
             angle, velocity = observer.angle, observer.velocity
             plant = run_plant(start * 1e-3, PlantState(*states[start]), torques[start : start + n], params)
-            means = torque_step_means(1e-3 * np.arange(n), torques[start : start + n], grid(horizon, steps)).tolist()
-            h, j, w = horizon / steps, observer.inertia, observer.weights.tolist()
+            means = torque_step_means(1e-3 * np.arange(n), torques[start : start + n], grid(horizon, steps))
+            h, j, w = horizon / steps, observer.inertia, observer.weights
             d0, rate = observer.offset, observer.offset_rate
             th, _ = predict_state(angle, velocity, means, h, j, 0.8, d0, rate, w, SCALE, SPACING)
             errors.append(th - plant.angle)
             held = observer.disturbance(velocity)
-            th_held, _ = predict_state(angle, velocity, means, h, j, 0.8, held, 0.0, [0.0] * KNOTS, SCALE, SPACING)
+            th_held, _ = predict_state(angle, velocity, means, h, j, 0.8, held, 0.0, np.zeros(KNOTS), SCALE, SPACING)
             held_errors.append(th_held - plant.angle)
         rms, rms_held = (math.degrees(math.sqrt(np.mean(np.square(e)))) for e in (errors, held_errors))
         print(f"\n{1e3 * horizon:.0f} ms prediction RMS error: learned model {rms:.3f} deg, held {rms_held:.3f} deg")
@@ -209,7 +207,7 @@ def test_observer_covariance_propagation_is_f_p_f_transpose_plus_q():
     z = observer.z.copy()
     h, before, switch, after = 1e-3, 1.0, 4e-4, 1.5
     b, v0 = z[B], z[V]
-    weights = z[W:].tolist()
+    weights = z[W:].copy()
     index, frac = map_position(v0, SCALE, SPACING, KNOTS)
     mean = (before * switch + after * (h - switch)) / h
     net = mean - 0.8 * v0 - z[D0] - map_value(v0, weights, SCALE, SPACING)
