@@ -285,7 +285,8 @@ class Console:
 
     def _build_gui(self) -> None:
         gui = self.server.gui
-        gui.configure_theme(control_layout="fixed", control_width="large", show_share_button=False)
+        gui.configure_theme(control_width="large", show_share_button=False)
+        gui.main_panel.dock_right()  # what control_layout="fixed" did before viser deprecated it
         req = self.requests
         with gui.add_folder("Steering"):
             self.steer = gui.add_slider(
