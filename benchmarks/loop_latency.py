@@ -21,11 +21,14 @@ and (issue 13) end to end. Exit status 0 when all hold, 1 otherwise. ``--json`` 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import socket
 import subprocess
 import sys
+import threading
 import time
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -45,6 +48,8 @@ from sbw.observer import Observer  # noqa: E402
 
 PAYLOAD = WheelState(seq=1, stamp_ns=1, watchdog="engaged").encode()
 PING, PONG = "bench/ping", "bench/pong"
+LINK_TIMEOUT_S = 20.0  # the ping-pong's link coming up
+ECHO_TIMEOUT_S = 5.0  # no echo for this long: a ping or pong was dropped
 
 
 def log(message: str) -> None:
@@ -118,6 +123,33 @@ def pong(port: int, routed: bool) -> None:
             pub.put(payload)
 
 
+@contextlib.contextmanager
+def _unblock_after_silence(session: zenoh.Session, key: str, progress: Callable[[], int]) -> Iterator[threading.Event]:
+    """A watchdog for a blocking ``recv()`` on ``key``: if ``progress`` stalls for ECHO_TIMEOUT_S it sets the
+    event it yields and puts a message on ``key`` from the same session (delivered locally), which ends the
+    recv; so a dropped ping (the publishers drop under congestion) fails the run instead of hanging it."""
+    done, fired = threading.Event(), threading.Event()
+
+    def watch() -> None:
+        last, since = progress(), time.monotonic()
+        while not done.wait(0.2):
+            now = progress()
+            if now != last:
+                last, since = now, time.monotonic()
+            elif time.monotonic() - since > ECHO_TIMEOUT_S:
+                fired.set()
+                session.put(key, b"timeout")
+                return
+
+    watcher = threading.Thread(target=watch, daemon=True)
+    watcher.start()
+    try:
+        yield fired
+    finally:
+        done.set()
+        watcher.join()
+
+
 def ping_pong(samples: int, topology: str) -> dict[str, float]:
     """The floor: put, then block in recv() for the echo; no Python thread handoff on either side.
 
@@ -136,20 +168,26 @@ def ping_pong(samples: int, topology: str) -> dict[str, float]:
         with open_session(endpoint_settings(port, routed, listen=False), "ping") as session:
             pub = control_publisher(session, PING)
             sub = session.declare_subscriber(PONG, zenoh.handlers.FifoChannel(1024))
-            deadline = time.monotonic() + 20
-            while time.monotonic() < deadline:  # wait for the link
+            deadline = time.monotonic() + LINK_TIMEOUT_S
+            while sub.try_recv() is None:  # wait for the link
+                if time.monotonic() > deadline:
+                    raise RuntimeError(f"ping-pong: no echo within {LINK_TIMEOUT_S:.0f} s (the link never came up)")
                 pub.put(PAYLOAD)
                 time.sleep(0.05)
-                if sub.try_recv() is not None:
-                    break
             while sub.try_recv() is not None:
                 pass
             rtts: list[float] = []
-            for _ in range(samples + 200):
-                t0 = time.perf_counter_ns()
-                pub.put(PAYLOAD)
-                sub.recv()
-                rtts.append((time.perf_counter_ns() - t0) / 1e6)
+            with _unblock_after_silence(session, PONG, lambda: len(rtts)) as timed_out:
+                for _ in range(samples + 200):
+                    t0 = time.perf_counter_ns()
+                    pub.put(PAYLOAD)
+                    sub.recv()
+                    if timed_out.is_set():
+                        raise RuntimeError(
+                            f"ping-pong: no echo for {ECHO_TIMEOUT_S:.0f} s after {len(rtts)} round trips "
+                            "(a ping or its echo was dropped)"
+                        )
+                    rtts.append((time.perf_counter_ns() - t0) / 1e6)
             pub.put(b"stop")
             sub.undeclare()
     finally:
