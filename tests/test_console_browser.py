@@ -3,6 +3,11 @@
 The nodes and the console run as separate processes over Zenoh on loopback;
 the test watches the vehicle with its own Zenoh session, so each check is on
 what the nodes do, not on what the page shows.
+
+The loop runs at 500 Hz, as in tests/test_console_net_delay.py (whose
+docstring has the measurements): on 2 cores the 1 kHz Python loop leaves
+software-WebGL Chromium too little CPU; on this machine a page screenshot then
+timed out after 30 s in 3 of 3 runs. Nothing checked here depends on the rate.
 """
 
 from __future__ import annotations
@@ -33,6 +38,7 @@ if (why := missing_browser()) is not None:
 STEER_DEG = -100.0  # beyond the sine's +/-57 deg: only the slider can bring the wheel there
 STEER_TOLERANCE_DEG = 2.0
 FOLLOW_WITHIN_S = 15.0
+LOOP_RATE_HZ = 500.0  # room for Chromium on 2 cores (module docstring)
 
 
 @pytest.fixture(scope="module")
@@ -45,7 +51,9 @@ def vehicle(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict]:
     http_port = free[5]
     try:
         observer = cluster.observer()
-        cluster.start_loop()
+        for name in ("wheel", "controller", "handwheel"):
+            rate = ["--rate", str(LOOP_RATE_HZ)] if name != "controller" else []  # the controller answers samples
+            cluster.start_node(name, extra=rate)
         cluster.spawn(
             "console",
             [
