@@ -21,7 +21,9 @@ flood  copies of the newest real message of each key at HZ per key, as control
        traffic (DROP, real-time priority, express), never waiting for a congested
        link: the heaviest valid-looking load, each one that arrives fully checked
        by its receiver. It reports what it attempted; the receivers count what
-       arrived.
+       arrived. ``--rt-priority`` runs it SCHED_FIFO (below the nodes' 50), as
+       an attacker with a CPU of its own: at normal priority beside the 1 kHz
+       loop on 2 cores it reached about half of 10 000/s per key.
 
 At the end it prints one JSON object: what it sent per key and kind, and per key
 how many messages it expects in each set of classes ("expected"). A reordered or
@@ -49,6 +51,7 @@ import zenoh
 from foundation.e2e import data_id, protect, unprotect
 from foundation.keys import Keys
 from foundation.messages import HandwheelCommand, Message, MessageError, TorqueCommand, WheelState
+from foundation.runtime import request_realtime
 from foundation.zenoh_io import control_publisher, open_session
 from foundation.zenoh_settings import ZenohSettings
 
@@ -149,7 +152,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--rate", type=float, default=10_000.0, help="flood: messages per second per key")
     parser.add_argument("--seconds", type=float, default=4.0, help="how long to send")
     parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument(
+        "--rt-priority", type=int, default=0, help="SCHED_FIFO priority (0: normal): an attacker with its own CPU"
+    )
     args = parser.parse_args(argv)
+    request_realtime("rogue", args.rt_priority)  # first: Zenoh's threads inherit it
     keys = Keys(args.vehicle)
     foreign_id = data_id(Keys(f"{args.vehicle}x").torque_command)
     # a flood does not wait for a congested link (zenoh's DROP waits 1 ms by default): it attempts the full rate,

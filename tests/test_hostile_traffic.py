@@ -122,7 +122,7 @@ def test_a_rogue_publisher_gets_nothing_accepted_and_every_message_counted_in_it
 @pytest.mark.zenoh
 @pytest.mark.slow
 def test_a_flood_at_ten_times_the_loop_rate_is_refused_without_a_backlog(cluster):
-    windows, report, snap = attack(cluster, "flood", "--rate", "10000", "--seconds", "4")
+    windows, report, snap = attack(cluster, "flood", "--rate", "10000", "--seconds", "4", "--rt-priority", "40")
     before, after = windows["before"], windows["after"]
     print()
     for key, (node, stream, _, _) in STREAMS.items():
