@@ -4,14 +4,51 @@ Each applied command's loop delay (its sample's stamp to its actuation, which
 the wheel measures and reports) enters once. Under jitter the wheel applies
 only the commands that arrive in order (a late one is overtaken and dropped),
 so these are the delays of the torques that actually act, which is what the
-prediction needs. The window is kept sorted (insertion O(n) in C, a lookup
-O(1)): cheap at 1 kHz for a few hundred values; no clock is read.
+prediction needs. The window is kept sorted (insertion O(n), a lookup O(1)):
+cheap at 1 kHz for a few hundred values; no clock is read.
+
+The bookkeeping is the kernels ``window_add`` / ``window_quantile`` on two
+arrays (``values``: the ring in arrival order and the same values sorted;
+``bounds``: the ring's head and count), which the predictor's kernel calls
+directly; ``DelayWindow`` holds the arrays.
 """
 
 from __future__ import annotations
 
-import bisect
-from collections import deque
+import numpy as np
+
+from foundation.jit import njit
+
+ORDER, RANKED = 0, 1  # rows of ``values``: arrival order (a ring from ``bounds[HEAD]``), sorted
+HEAD, COUNT = 0, 1  # slots of ``bounds``
+
+
+@njit
+def window_add(values: np.ndarray, bounds: np.ndarray, delay_s: float) -> None:
+    """Append ``delay_s``; when full, the oldest value leaves (from the ring and from the sorted row)."""
+    size = values.shape[1]
+    head, count = bounds[HEAD], bounds[COUNT]
+    ranked = values[RANKED]
+    if count == size:
+        i = np.searchsorted(ranked[:count], values[ORDER, head])  # the leftmost equal value (bisect_left)
+        for j in range(i, count - 1):
+            ranked[j] = ranked[j + 1]
+        head, count = (head + 1) % size, count - 1
+    values[ORDER, (head + count) % size] = delay_s
+    i = np.searchsorted(ranked[:count], delay_s, side="right")  # after equal values (insort)
+    for j in range(count, i, -1):
+        ranked[j] = ranked[j - 1]
+    ranked[i] = delay_s
+    bounds[HEAD], bounds[COUNT] = head, count + 1
+
+
+@njit
+def window_quantile(values: np.ndarray, bounds: np.ndarray, q: float) -> float:
+    """The q-quantile (nearest rank, ties to even as Python's ``round``) of the window; 0 when empty."""
+    count = bounds[COUNT]
+    if count == 0:
+        return 0.0
+    return values[RANKED, min(count - 1, max(0, round(q * (count - 1))))]
 
 
 class DelayWindow:
@@ -19,29 +56,23 @@ class DelayWindow:
         if size < 1:
             raise ValueError(f"delay window size must be >= 1, got {size}")
         self.size = size
-        self.reset()
+        self.values = np.zeros((2, size))
+        self.bounds = np.zeros(2, dtype=np.int64)
 
     def reset(self) -> None:
-        self._order: deque[float] = deque()
-        self._sorted: list[float] = []
+        self.bounds[:] = 0
 
     def __len__(self) -> int:
-        return len(self._sorted)
+        return int(self.bounds[COUNT])
 
     def add(self, delay_s: float) -> None:
-        if len(self._order) == self.size:
-            old = self._order.popleft()
-            del self._sorted[bisect.bisect_left(self._sorted, old)]
-        self._order.append(delay_s)
-        bisect.insort(self._sorted, delay_s)
+        window_add(self.values, self.bounds, float(delay_s))
 
     def quantile(self, q: float) -> float:
         """The q-quantile (nearest rank) of the window; 0 when empty."""
-        values = self._sorted
-        if not values:
-            return 0.0
-        return values[min(len(values) - 1, max(0, round(q * (len(values) - 1))))]
+        return float(window_quantile(self.values, self.bounds, float(q)))
 
     @property
     def newest(self) -> float:
-        return self._order[-1] if self._order else 0.0
+        head, count = self.bounds
+        return float(self.values[ORDER, (head + count - 1) % self.size]) if count else 0.0

@@ -47,6 +47,10 @@ from foundation.jit import njit
 
 TH, V, D0, RATE, B = 0, 1, 2, 3, 4  # indices into z; the map's weights follow
 W = 5
+INITIALISED, UPDATES = 0, 1  # slots of the observer's flags
+# slots of the observer's parameter vector (the kernels' view of ObserverParams, B_hat and J_hat)
+(OBS_DAMPING, OBS_SCALE, OBS_SPACING, OBS_ACCELERATION_PSD, OBS_ANGLE_VAR, OBS_EXACT_ANGLE_VAR) = range(6)
+(OBS_EXACT_VELOCITY_VAR, OBS_VELOCITY_PRIOR_VAR, OBS_B_MIN, OBS_B_MAX, OBS_B0, OBS_SIZE) = range(6, 12)
 
 
 @dataclass(frozen=True, slots=True)
@@ -79,13 +83,16 @@ class ObserverParams:
 
 
 class DisturbanceObserver:
-    """Mean z and covariance P of eqs. (P3)-(P4); ``propagate`` over each interval, then ``correct``."""
+    """Mean z and covariance P of eqs. (P3)-(P4); ``propagate`` over each interval, then ``correct``.
+
+    The arrays (z, P, the noise and prior vectors, ``flags`` = [initialised, updates], ``vector`` = the
+    parameters, ``OBS_*``) are what the kernels below take; the predictor's kernel calls those directly.
+    """
 
     def __init__(self, inertia_kgm2: float, damping_nms: float, params: ObserverParams | None = None) -> None:
         self.params = p = params or ObserverParams()
         self.inertia_nominal, self.damping = inertia_kgm2, damping_nms
         b0 = 1.0 / inertia_kgm2
-        self._b_range = (0.5 * b0, 2.0 * b0)
         n = W + p.map_knots
         self._center = W + p.map_knots // 2
         self._noise = np.full(n, p.map_psd)
@@ -99,15 +106,25 @@ class DisturbanceObserver:
             (p.inverse_inertia_prior_std * b0) ** 2,
         )
         self._noise[self._center] = self._prior[self._center] = 0.0  # f(0) = 0
+        v = self.vector = np.zeros(OBS_SIZE)
+        v[OBS_DAMPING], v[OBS_SCALE], v[OBS_SPACING] = damping_nms, p.map_scale_rad_s, p.map_spacing
+        v[OBS_ACCELERATION_PSD], v[OBS_VELOCITY_PRIOR_VAR] = p.acceleration_psd, p.velocity_prior_std_rad_s**2
+        v[OBS_ANGLE_VAR], v[OBS_EXACT_ANGLE_VAR] = p.angle_std_rad**2, p.exact_angle_std_rad**2
+        v[OBS_EXACT_VELOCITY_VAR] = p.exact_velocity_std_rad_s**2
+        v[OBS_B_MIN], v[OBS_B_MAX], v[OBS_B0] = 0.5 * b0, 2.0 * b0, b0
+        self.z, self.cov, self.flags = np.zeros(n), np.zeros((n, n)), np.zeros(2)
         self.reset()
 
     def reset(self) -> None:
-        n = len(self._prior)
-        self.z = np.zeros(n)
-        self.z[B] = 1.0 / self.inertia_nominal
-        self.cov = np.diag(np.where(np.isfinite(self._prior), self._prior, 0.0))
-        self.initialised = False
-        self.updates = 0
+        observer_reset(self.z, self.cov, self.flags, self._prior, self.vector)
+
+    @property
+    def initialised(self) -> bool:
+        return bool(self.flags[INITIALISED])
+
+    @property
+    def updates(self) -> int:
+        return int(self.flags[UPDATES])
 
     # -- what the prediction reads -----------------------------------------------------------------------------
 
@@ -143,50 +160,29 @@ class DisturbanceObserver:
 
     def start(self, angle: float, velocity: float) -> None:
         """(Re)start the plant states at a sample (velocity NaN: unmeasured); what was learned is kept."""
-        p = self.params
-        z, cov = self.z, self.cov
-        cov[TH, :] = cov[:, TH] = cov[V, :] = cov[:, V] = 0.0
-        z[TH] = angle
-        if math.isnan(velocity):
-            z[V] = 0.0
-            cov[TH, TH], cov[V, V] = p.angle_std_rad**2, p.velocity_prior_std_rad_s**2
-        else:
-            z[V] = velocity
-            cov[TH, TH], cov[V, V] = p.exact_angle_std_rad**2, p.exact_velocity_std_rad_s**2
-        self.initialised = True
+        observer_start(self.z, self.cov, self.flags, self.vector, float(angle), float(velocity))
 
     def propagate(self, h: float, torque_before: float, switch_s: float, torque_after: float) -> None:
         """Eq. (P3)-(P4) over an interval of h: ``torque_before`` until ``switch_s`` into it, then ``torque_after``."""
-        p = self.params
+        v = self.vector
         propagate_kernel(
             self.z,
             self.cov,
             self._noise,
             self._prior,
-            h,
-            torque_before,
-            switch_s,
-            torque_after,
-            self.damping,
-            p.map_scale_rad_s,
-            p.map_spacing,
-            p.acceleration_psd,
+            float(h),
+            float(torque_before),
+            float(switch_s),
+            float(torque_after),
+            v[OBS_DAMPING],
+            v[OBS_SCALE],
+            v[OBS_SPACING],
+            v[OBS_ACCELERATION_PSD],
         )
 
     def correct(self, angle: float, velocity: float) -> None:
         """The EKF update with the sample: angle (encoder) or angle and velocity (exact, ``velocity`` not NaN)."""
-        p = self.params
-        if math.isnan(velocity):
-            correct_angle_kernel(self.z, self.cov, angle, p.angle_std_rad**2)
-        else:
-            correct_state_kernel(
-                self.z, self.cov, angle, velocity, p.exact_angle_std_rad**2, p.exact_velocity_std_rad_s**2
-            )
-        self.updates += 1
-        if self.updates % 256 == 0:  # keep P symmetric against round-off
-            self.cov = 0.5 * (self.cov + self.cov.T)
-        z = self.z
-        z[B] = min(max(z[B], self._b_range[0]), self._b_range[1])
+        observer_correct(self.z, self.cov, self.flags, self.vector, float(angle), float(velocity))
 
 
 # -- the filter's equations, compiled (foundation.jit): z and P are updated in place ---------------------------
@@ -278,3 +274,51 @@ def correct_state_kernel(
     gain_velocity = (cov[:, V] * s00 - cov[:, TH] * s01) / det
     z += gain_angle * (angle - z[TH]) + gain_velocity * (velocity - z[V])
     cov -= np.outer(gain_angle, cov[TH].copy()) + np.outer(gain_velocity, cov[V].copy())  # P = P - K H P
+
+
+@njit
+def observer_reset(z: np.ndarray, cov: np.ndarray, flags: np.ndarray, prior: np.ndarray, vector: np.ndarray) -> None:
+    """z = [0, 0, 0, 0, 1/J_hat, 0 ...], P = diag(prior) (0 where the prior is unbounded: set by ``start``)."""
+    z[:] = 0.0
+    z[B] = vector[OBS_B0]
+    cov[:] = 0.0
+    for i in range(len(prior)):
+        cov[i, i] = prior[i] if np.isfinite(prior[i]) else 0.0
+    flags[INITIALISED], flags[UPDATES] = 0.0, 0.0
+
+
+@njit
+def observer_start(
+    z: np.ndarray, cov: np.ndarray, flags: np.ndarray, vector: np.ndarray, angle: float, velocity: float
+) -> None:
+    """(Re)start th, th' at a sample (velocity NaN: unmeasured), their covariance from the sensor's."""
+    cov[TH, :] = 0.0
+    cov[:, TH] = 0.0
+    cov[V, :] = 0.0
+    cov[:, V] = 0.0
+    z[TH] = angle
+    if math.isnan(velocity):
+        z[V] = 0.0
+        cov[TH, TH], cov[V, V] = vector[OBS_ANGLE_VAR], vector[OBS_VELOCITY_PRIOR_VAR]
+    else:
+        z[V] = velocity
+        cov[TH, TH], cov[V, V] = vector[OBS_EXACT_ANGLE_VAR], vector[OBS_EXACT_VELOCITY_VAR]
+    flags[INITIALISED] = 1.0
+
+
+@njit
+def observer_correct(
+    z: np.ndarray, cov: np.ndarray, flags: np.ndarray, vector: np.ndarray, angle: float, velocity: float
+) -> None:
+    """The EKF update (angle, or angle and velocity when ``velocity`` is not NaN); b kept in [b0/2, 2 b0]."""
+    if math.isnan(velocity):
+        correct_angle_kernel(z, cov, angle, vector[OBS_ANGLE_VAR])
+    else:
+        correct_state_kernel(z, cov, angle, velocity, vector[OBS_EXACT_ANGLE_VAR], vector[OBS_EXACT_VELOCITY_VAR])
+    flags[UPDATES] += 1.0
+    if flags[UPDATES] % 256.0 == 0.0:  # keep P symmetric against round-off: P = (P + P') / 2
+        n = len(z)
+        for i in range(n):
+            for j in range(i + 1, n):
+                cov[i, j] = cov[j, i] = 0.5 * (cov[i, j] + cov[j, i])
+    z[B] = min(max(z[B], vector[OBS_B_MIN]), vector[OBS_B_MAX])

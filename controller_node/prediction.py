@@ -21,7 +21,8 @@ Over a step h with tau - d held, the linear part is integrated exactly
 and d is evaluated at the step's midpoint velocity (order 2). The
 torque is the mean of the zero-order-held torque schedule over each step.
 Compiled (``foundation.jit``): the predictor's hot path, run up to 400 steps a
-sample; ``NUMBA_DISABLE_JIT=1`` runs them as plain Python.
+sample (from its kernel, ``controller_node.predictor_kernel``);
+``NUMBA_DISABLE_JIT=1`` runs them as plain Python.
 """
 
 from __future__ import annotations
@@ -143,6 +144,7 @@ def predict_state(
     return angle, velocity
 
 
+@njit
 def preview_reference(angle: float, velocity: float, acceleration: float, horizon: float) -> tuple[float, float, float]:
     """th^d, th^d', th^d'' extrapolated ``horizon`` ahead from their values now (second-order hold, eq. P5)."""
     return (

@@ -51,28 +51,57 @@ timing error << 1) to turn a timing error into an oscillation. It gives up
 precision, not the wheel. A prediction that is not finite restarts the
 observer from the sample (counted in ``prediction_resets``).
 Without a sample record (``Measurement.sample`` None) the law is its base law.
-The hot-path equations are functions of floats and arrays
-(``controller_node.prediction``; the observer's on its two arrays z, P), so a
-move to numba (issue 12) is mechanical.
+Steps 1-5 at each sample are one compiled kernel on arrays this class holds
+(``controller_node.predictor_kernel.predictor_law``, which calls the base law's
+kernel through ``law_step``); the compiled offline loop calls the same kernel,
+so the predictor runs in either engine, and the node runs the same function.
 """
 
 from __future__ import annotations
 
 import math
-from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
 
-from controller_node.base import ControlLaw, tracking_error
+from controller_node.base import ControlLaw
+from controller_node.command_timeline import CommandTimeline
 from controller_node.delay_estimate import DelayWindow
+from controller_node.dispatch import PREDICTOR_LAW_ID
 from controller_node.disturbance_observer import DisturbanceObserver, ObserverParams
-from controller_node.prediction import predict_state, preview_reference, torque_step_means
+from controller_node.predictor_kernel import (
+    GAIN_NAMES,
+    MODE_FALLBACK,
+    MODE_PREDICT,
+    P_BASE_ID,
+    P_BASE_LIMIT,
+    P_FALLBACK_W,
+    P_MAX_DELAY,
+    P_MAX_JITTER,
+    P_MAX_STEPS,
+    P_PREVIEW,
+    P_QUANTILE,
+    P_RECOVER,
+    P_SIZE,
+    P_STEP,
+    PREDICTIONS,
+    REASON_DELAY,
+    REASON_JITTER,
+    S_HORIZON,
+    S_IN_RANGE_SINCE,
+    S_JITTER,
+    S_MODE,
+    S_REASON,
+    S_REASON_VALUE,
+    S_RESETS,
+    initial_scalars,
+    predictor_law,
+    publish_gains,
+    record_command,
+)
 from foundation.signals import ControlOutput, Measurement, Reference, WheelSample
 
-MODE_PREDICT, MODE_FALLBACK = 0, 1
-_CAPACITY = 4096  # remembered commands (4 s at 1 kHz): more than any horizon in range
-_MAX_INTERVAL_S = 0.05  # longer gaps between samples teach the observer nothing
+__all__ = ["MODE_FALLBACK", "MODE_PREDICT", "CommandTimeline", "PredictorController", "PredictorParams"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -116,60 +145,35 @@ class PredictorParams:
         )
 
 
-class CommandTimeline:
-    """The commands sent, by the sample they answer: stamp, torque, and (once reported) when each acted."""
-
-    def __init__(self) -> None:
-        self.reset()
-
-    def reset(self) -> None:
-        self.seq = np.zeros(2 * _CAPACITY, dtype=np.int64)
-        self.stamp = np.zeros(2 * _CAPACITY)
-        self.torque = np.zeros(2 * _CAPACITY)
-        self.start = self.end = 0  # live entries [start, end), seq increasing
-
-    def add(self, seq: int, stamp_s: float, torque: float) -> None:
-        if self.end > self.start and self.seq[self.end - 1] >= seq:  # the same sample answered again
-            if self.seq[self.end - 1] == seq:
-                self.torque[self.end - 1] = torque
-            return
-        if self.end == len(self.seq):  # compact: keep the newest _CAPACITY entries
-            keep = slice(max(self.start, self.end - _CAPACITY), self.end)
-            n = keep.stop - keep.start
-            for array in (self.seq, self.stamp, self.torque):
-                array[:n] = array[keep]
-            self.start, self.end = 0, n
-        self.seq[self.end], self.stamp[self.end], self.torque[self.end] = seq, stamp_s, torque
-        self.end += 1
-
-    def find(self, seq: int) -> int:
-        """Index of the entry answering ``seq``, or -1."""
-        i = self.start + int(np.searchsorted(self.seq[self.start : self.end], seq))
-        return i if i < self.end and self.seq[i] == seq else -1
-
-    def forget_before(self, index: int) -> None:
-        self.start = max(self.start, index)
-
-
-@dataclass
-class _Applied:
-    """The command in force, as the wheel last reported it."""
-
-    seq: int = 0
-    torque: float = 0.0
-    time_s: float = -math.inf  # when it started acting (wheel clock)
-
-
 class PredictorController(ControlLaw):
     name = "predictor"
+    law_id = PREDICTOR_LAW_ID  # its own kernel (controller_node.predictor_kernel), not a branch of law_step
 
     def __init__(self, params: PredictorParams, base: ControlLaw, torque_limit_nm: float | None = None) -> None:
         super().__init__(torque_limit_nm)
+        if not isinstance(getattr(base, "law_id", None), int) or base.law_id == PREDICTOR_LAW_ID:
+            raise ValueError(f"predictor: the base law {base.name!r} has no kernel")
         self.params = params
         self.base = base
+        self.GAINS = (*GAIN_NAMES, *(f"base_{name}" for name in base.GAINS))  # the kernel's gains vector, by name
         self.observer = DisturbanceObserver(params.inertia_nominal_kgm2, params.damping_nominal_nms, params.observer())
         self.delays = DelayWindow(params.delay_window)
         self.timeline = CommandTimeline()
+        self.predictions = np.zeros((2, PREDICTIONS))  # (target time, th_hat) awaiting their instant
+        self.vector = np.zeros(P_SIZE)
+        v, p = self.vector, params
+        v[P_BASE_ID], v[P_BASE_LIMIT], v[P_STEP], v[P_MAX_STEPS] = (
+            base.law_id,
+            base.torque_limit,
+            p.prediction_step_s,
+            p.max_steps,
+        )
+        v[P_QUANTILE], v[P_MAX_DELAY], v[P_MAX_JITTER] = p.delay_quantile, p.max_delay_s, p.max_jitter_s
+        v[P_RECOVER], v[P_PREVIEW], v[P_FALLBACK_W] = (
+            p.recover_s,
+            float(p.reference_preview),
+            p.fallback_bandwidth_rad_s,
+        )
         self.reset()
 
     def reset(self) -> None:
@@ -177,178 +181,110 @@ class PredictorController(ControlLaw):
         self.observer.reset()
         self.delays.reset()
         self.timeline.reset()
-        self._applied = _Applied()
-        self._previous_stamp = -math.inf
-        self._predictions: deque[tuple[float, float]] = deque()  # (target time, predicted th)
-        self._prediction_error_sq = 0.0  # rolling mean square of th - th_hat at the predicted instant, rad^2
-        self.horizon_s = 0.0
-        self.jitter_s = 0.0
-        self.mode = MODE_PREDICT
-        self.reason = ""
-        self._in_range_since: float | None = None
-        self.prediction_resets = 0
+        self._base_initial = np.asarray(self.base.initial_state(), dtype=np.float64)
+        self.scalars = initial_scalars()
+        self.state = np.zeros(len(self.GAINS))  # the gains, as the base class reads them (ControlLaw.gains)
         self._sample: WheelSample | None = None
-        self._interval_torque = 0.0  # the torque in force at the previous sample
+        publish_gains(self.state, self.scalars, self.observer.z, self.base.state)
 
-    def gains(self) -> dict[str, float]:
-        return {
-            "horizon_ms": 1e3 * self.horizon_s,
-            "delay_jitter_ms": 1e3 * self.jitter_s,
-            "prediction_error_deg": math.degrees(math.sqrt(self._prediction_error_sq)),
-            "disturbance_nm": self.observer.offset,
-            "mode": float(self.mode),
-            "prediction_resets": float(self.prediction_resets),
-            **{f"base_{k}": v for k, v in self.base.gains().items()},
-        }
+    @property
+    def compiled(self) -> bool:
+        own = type(self)._law is PredictorController._law and "_law" not in vars(self)  # not a test's spy
+        return own and self.base.compiled
+
+    def kernel_arrays(self) -> tuple[np.ndarray, ...]:
+        """The kernel's state, in the order of ``predictor_kernel.ARRAYS`` (advanced in place)."""
+        obs, base = self.observer, self.base
+        return (
+            self.vector,
+            self.scalars,
+            self.state,
+            base.vector,
+            base.state,
+            self._base_initial,
+            obs.vector,
+            obs.z,
+            obs.cov,
+            obs._noise,
+            obs._prior,
+            obs.flags,
+            self.timeline.data,
+            self.timeline.bounds,
+            self.delays.values,
+            self.delays.bounds,
+            self.predictions,
+        )
+
+    # -- diagnostics -------------------------------------------------------------------------------------------
+
+    @property
+    def horizon_s(self) -> float:
+        return float(self.scalars[S_HORIZON])
+
+    @property
+    def jitter_s(self) -> float:
+        return float(self.scalars[S_JITTER])
+
+    @property
+    def mode(self) -> int:
+        return int(self.scalars[S_MODE])
+
+    @property
+    def prediction_resets(self) -> int:
+        return int(self.scalars[S_RESETS])
+
+    @property
+    def in_range_since(self) -> float | None:
+        """Wheel time since which the delay is back in range, in the conservative mode (None: not in range)."""
+        since = float(self.scalars[S_IN_RANGE_SINCE])
+        return None if math.isnan(since) else since
+
+    @property
+    def reason(self) -> str:
+        """Why the law is in its conservative mode ("" when it predicts)."""
+        if self.mode != MODE_FALLBACK:
+            return ""
+        p, code, value = self.params, int(self.scalars[S_REASON]), float(self.scalars[S_REASON_VALUE])
+        if code == REASON_DELAY:
+            cause = f"delay {1e3 * value:.0f} ms beyond {1e3 * p.max_delay_s:.0f} ms"
+        elif code == REASON_JITTER:
+            cause = (
+                f"delay jitter {1e3 * value:.0f} ms beyond {1e3 * p.max_jitter_s:.0f} ms"
+                " (a play-out delay on the wheel removes it)"
+            )
+        else:
+            raise AssertionError(f"conservative mode without a reason (code {code})")
+        return f"conservative mode: {cause}"
 
     def status(self) -> str:
-        return self.reason if self.mode == MODE_FALLBACK else ""
+        return self.reason
+
+    # -- the law -----------------------------------------------------------------------------------------------
 
     def step(self, measurement: Measurement, reference: Reference, dt: float) -> ControlOutput:
         out = super().step(measurement, reference, dt)
         if self._sample is not None:
-            self.timeline.add(self._sample.seq, self._sample.stamp_s, out.torque)
+            record_command(self.kernel_arrays(), float(self._sample.seq), float(self._sample.stamp_s), out.torque)
         return out
-
-    # -- the law -----------------------------------------------------------------------------------------------
 
     def _law(self, measurement: Measurement, reference: Reference, dt: float) -> tuple[float, float]:
         sample = self._sample = measurement.sample
         if sample is None:  # nothing to predict with: the base law as it is
             out = self.base.step(measurement, reference, dt)
+            publish_gains(self.state, self.scalars, self.observer.z, self.base.state)
             return out.torque, out.diagnostics.surface
-        self._record_applied(sample)
-        self._observe(sample)
-        self._score_prediction(sample.stamp_s, self.observer.angle)
-        first_pending = self._first_pending()
-        horizon = self._horizon(sample, first_pending)
-        self._choose_mode(sample.stamp_s, horizon)
-        angle, velocity = self._predict(sample, horizon, first_pending)
-        if not (math.isfinite(angle) and math.isfinite(velocity)):
-            self.prediction_resets += 1
-            self.observer.reset()
-            self.observer.start(sample.sensor_angle, sample.sensor_velocity)
-            angle, velocity = self.observer.angle, self.observer.velocity
-        self._predictions.append((sample.stamp_s + horizon, angle))
-        ahead = horizon if math.isnan(sample.age_s) else max(0.0, horizon - sample.age_s)
-        if self.params.reference_preview and ahead > 0.0:
-            ref = reference
-            reference = Reference(*preview_reference(ref.angle, ref.velocity, ref.acceleration, ahead))
-        predicted = Measurement(angle, velocity)
-        if self.mode == MODE_FALLBACK:
-            return self._fallback(predicted, reference, horizon)
-        out = self.base.step(predicted, reference, dt)
-        return out.torque, out.diagnostics.surface
-
-    def _record_applied(self, sample: WheelSample) -> None:
-        """Take in the wheel's report of the command in force (each applied command's delay enters once)."""
-        seq = sample.applied_sample_seq
-        if seq == 0 or seq == self._applied.seq:
-            return
-        timeline = self.timeline
-        index = timeline.find(seq)
-        if index < 0:  # not ours (sent before a reset or a switch of law): its torque is unknown
-            self._applied = _Applied(seq, self._applied.torque, sample.stamp_s)
-            return
-        stamp = float(timeline.stamp[index])
-        self.delays.add(sample.applied_loop_delay_s)
-        self._applied = _Applied(seq, float(timeline.torque[index]), stamp + sample.applied_loop_delay_s)
-        timeline.forget_before(index)
-
-    def _observe(self, sample: WheelSample) -> None:
-        """Eqs. (P3)-(P4) over the interval since the previous sample, under the applied-torque timeline."""
-        obs = self.observer
-        t0, self._previous_stamp = self._previous_stamp, sample.stamp_s
-        torque_before, self._interval_torque = self._interval_torque, self._applied.torque
-        h = sample.stamp_s - t0
-        if not (obs.initialised and sample.engaged and 0.0 < h <= _MAX_INTERVAL_S):
-            obs.start(sample.sensor_angle, sample.sensor_velocity)  # the torque was not ours, or too long ago
-            return
-        switch = min(max(self._applied.time_s - t0, 0.0), h)  # the new command acted from here
-        obs.propagate(h, torque_before, switch, self._applied.torque)
-        obs.correct(sample.sensor_angle, sample.sensor_velocity)
-
-    def _horizon(self, sample: WheelSample, first_pending: int) -> float:
-        """H: when the command computed now will act, counted from the sample's stamp."""
-        delays = self.delays
-        horizon = 0.0
-        if len(delays):
-            self.jitter_s = delays.quantile(0.9) - delays.quantile(0.1)
-            horizon = delays.quantile(self.params.delay_quantile)
-        if first_pending < self.timeline.end:  # pending commands have been waiting at least this long
-            horizon = max(horizon, sample.stamp_s - float(self.timeline.stamp[first_pending]))
-        self.horizon_s = horizon
-        return horizon
-
-    def _predict(self, sample: WheelSample, horizon: float, first_pending: int) -> tuple[float, float]:
-        """Eq. (P2): x_hat(t_k + H) from the observer's estimate, under the torques in force and pending."""
-        obs = self.observer
-        if horizon <= 0.0:
-            return obs.angle, obs.velocity
-        p = self.params
-        timeline = self.timeline
-        pending = slice(first_pending, timeline.end)
-        now = sample.stamp_s
-        breaks = np.concatenate(([0.0], np.maximum(timeline.stamp[pending] + horizon - now, 0.0)))
-        torques = np.concatenate(([self._applied.torque], timeline.torque[pending]))
-        steps = min(p.max_steps, max(1, math.ceil(horizon / p.prediction_step_s)))
-        means = torque_step_means(breaks, torques, (horizon / steps) * np.arange(steps + 1.0))
-        return predict_state(
-            obs.angle,
-            obs.velocity,
-            means,
-            horizon / steps,
-            obs.inertia,
-            p.damping_nominal_nms,
-            obs.offset,
-            obs.offset_rate,
-            obs.weights,
-            obs.params.map_scale_rad_s,
-            obs.params.map_spacing,
+        return predictor_law(  # type: ignore[no-any-return]
+            self.kernel_arrays(),
+            float(sample.seq),
+            float(sample.stamp_s),
+            float(sample.sensor_angle),
+            float(sample.sensor_velocity),
+            float(sample.applied_sample_seq),
+            float(sample.applied_loop_delay_s),
+            bool(sample.engaged),
+            float(sample.age_s),
+            float(reference.angle),
+            float(reference.velocity),
+            float(reference.acceleration),
+            float(dt),
         )
-
-    def _first_pending(self) -> int:
-        """Index of the oldest command not yet reported applied (the entry after the one in force)."""
-        index = self.timeline.find(self._applied.seq) if self._applied.seq else -1
-        return index + 1 if index >= 0 else self.timeline.start
-
-    def _score_prediction(self, now: float, angle: float) -> None:
-        """Compare this sample with the prediction made for its instant (rolling mean square over ~1 s)."""
-        predictions = self._predictions
-        match = None
-        while predictions and predictions[0][0] <= now + 5e-4:
-            match = predictions.popleft()
-        if match is not None and now - match[0] < 2e-3:
-            self._prediction_error_sq += 1e-3 * ((angle - match[1]) ** 2 - self._prediction_error_sq)
-
-    # -- degrade, never diverge --------------------------------------------------------------------------------
-
-    def _choose_mode(self, now: float, horizon: float) -> None:
-        p = self.params
-        reason = ""
-        if horizon > p.max_delay_s:
-            reason = f"delay {1e3 * horizon:.0f} ms beyond {1e3 * p.max_delay_s:.0f} ms"
-        elif self.jitter_s > p.max_jitter_s:
-            reason = (
-                f"delay jitter {1e3 * self.jitter_s:.0f} ms beyond {1e3 * p.max_jitter_s:.0f} ms"
-                " (a play-out delay on the wheel removes it)"
-            )
-        if reason:
-            self.mode, self.reason, self._in_range_since = MODE_FALLBACK, f"conservative mode: {reason}", None
-            return
-        if self.mode == MODE_FALLBACK:
-            if self._in_range_since is None:
-                self._in_range_since = now
-            if now - self._in_range_since >= p.recover_s:
-                self.mode, self.reason = MODE_PREDICT, ""
-                self.base.reset()
-
-    def _fallback(self, predicted: Measurement, reference: Reference, horizon: float) -> tuple[float, float]:
-        """Eq. (P6): the model's feedforward and a low-gain feedback on the predicted state."""
-        p, obs = self.params, self.observer
-        e, e_dot, _ = tracking_error(predicted.angle, predicted.velocity, reference.angle, reference.velocity)
-        w = p.fallback_bandwidth_rad_s
-        inertia = obs.inertia
-        disturbance = obs.disturbance(reference.velocity) + obs.offset_rate * horizon  # d0 + f at the instant
-        feedforward = inertia * reference.acceleration + p.damping_nominal_nms * reference.velocity + disturbance
-        return feedforward - inertia * w * w * (e + 2.0 * e_dot / w), e
