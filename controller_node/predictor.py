@@ -151,8 +151,8 @@ class PredictorController(ControlLaw):
 
     def __init__(self, params: PredictorParams, base: ControlLaw, torque_limit_nm: float | None = None) -> None:
         super().__init__(torque_limit_nm)
-        if not isinstance(getattr(base, "law_id", None), int) or base.law_id == PREDICTOR_LAW_ID:
-            raise ValueError(f"predictor: the base law {base.name!r} has no kernel")
+        if not base.compiled or base.law_id == PREDICTOR_LAW_ID:  # its kernel runs it, by law_id
+            raise ValueError(f"predictor: the base law {type(base).__name__} has no kernel")
         self.params = params
         self.base = base
         self.GAINS = (*GAIN_NAMES, *(f"base_{name}" for name in base.GAINS))  # the kernel's gains vector, by name
@@ -189,8 +189,7 @@ class PredictorController(ControlLaw):
 
     @property
     def compiled(self) -> bool:
-        own = type(self)._law is PredictorController._law and "_law" not in vars(self)  # not a test's spy
-        return own and self.base.compiled
+        return type(self)._law is PredictorController._law and "_law" not in vars(self)  # not a test's spy
 
     def kernel_arrays(self) -> tuple[np.ndarray, ...]:
         """The kernel's state, in the order of ``predictor_kernel.ARRAYS`` (advanced in place)."""

@@ -24,7 +24,8 @@ import numpy as np
 from controller_node.base import limit_torque
 from controller_node.estimator import VelocityEstimator
 from controller_node.kalman import estimator_step
-from controller_node.kernels import law_step
+from controller_node.kernels import PREDICTOR_LAW_ID, law_step
+from controller_node.predictor_kernel import placeholder_arrays, predictor_law, record_command
 from foundation.delay import delays_at
 from foundation.jit import njit
 from sim.network import (
@@ -33,6 +34,7 @@ from sim.network import (
     CUR_SEQ,
     CUR_VALUE0,
     CUR_VALUE1,
+    NEXT_SEQ,
     line_receive,
     line_send,
     new_line,
@@ -66,7 +68,8 @@ def run_loop(
     plant_state: np.ndarray,  # [th, th', applied torque, last command], in and out
     law_id: int,
     law_params: np.ndarray,
-    law_state: np.ndarray,
+    law_state: np.ndarray,  # its first n_gains entries are the gains recorded (the predictor's: its gains vector)
+    predictor: tuple,  # the predictor's arrays (predictor_kernel.ARRAYS) when law_id is PREDICTOR_LAW_ID
     torque_limit: float,
     actuator_limits: np.ndarray,  # [torque limit, rate limit] (inf: off)
     reference: np.ndarray,  # (3, n): th^d, th^d', th^d''
@@ -102,9 +105,16 @@ def run_loop(
     n_gains = gains.shape[0]
     last_sample_seq = 0.0
     applied_seq = 0.0
+    # What each wheel sample reports (WheelSample): the sample answered by the command in force, its loop delay.
+    # The sensor line sends once a tick, so the sample of line sequence s was sent at tick s - 1: what it carries
+    # is kept by tick (the line's two values hold the reading). Command line sequence -> the sample it answers.
+    applied_sample_seq, applied_delay = 0.0, 0.0
+    carried_seq, carried_delay = np.zeros(n), np.zeros(n)
+    answers = np.zeros(n + 1)
     done, diverged = n, False
     for k in range(n):
         t = t0 + k * ts
+        carried_seq[k], carried_delay[k] = applied_sample_seq, applied_delay
         # 1. sense
         if encoder:
             reading = encoder_reading(th, noise[k], encoder_params[0], encoder_params[1])
@@ -124,17 +134,28 @@ def run_loop(
                     kf_x, kf_p, kf_initialised, sensor_hdr[CUR_VALUE0], fresh, kf_f, kf_b, applied,
                     kf_has_input, kf_q, kf_h, kf_r, kf_p0, ts,
                 )  # fmt: skip
-            last_sample_seq = sensor_hdr[CUR_SEQ]
-            torque, surface = law_step(
-                law_id, law_params, law_state, m_angle, m_velocity, ref_angle, ref_velocity, ref_acceleration, ts
-            )
+            last_sample_seq = sample_seq = sensor_hdr[CUR_SEQ]
+            sent = sensor_hdr[CUR_SENT]
+            if law_id == PREDICTOR_LAW_ID:  # the law reads the sample's record, not the estimate
+                carried = int(sample_seq) - 1
+                sensor_velocity = math.nan if estimate else sensor_hdr[CUR_VALUE1]  # measured with exact state only
+                torque, surface = predictor_law(
+                    predictor, sample_seq, sent, sensor_hdr[CUR_VALUE0], sensor_velocity, carried_seq[carried],
+                    carried_delay[carried], True, t - sent, ref_angle, ref_velocity, ref_acceleration, ts,
+                )  # fmt: skip
+            else:
+                torque, surface = law_step(
+                    law_id, law_params, law_state, m_angle, m_velocity, ref_angle, ref_velocity, ref_acceleration, ts
+                )
             torque, clipped = limit_torque(torque, torque_limit)
+            if law_id == PREDICTOR_LAW_ID:
+                record_command(predictor, sample_seq, sent, torque)
             last_command = torque
             delay = command_delays[k]
             if math.isnan(delay):
                 raise ValueError("no command delay prepared for this tick")
-            sent = sensor_hdr[CUR_SENT]
             line_send(command_buf, command_hdr, t, delay, ordered, torque, sent, sent + playout)
+            answers[int(command_hdr[NEXT_SEQ])] = sample_seq
             for g in range(n_gains):
                 gains[g, k] = law_state[g]
             rec[SURFACE, k] = surface
@@ -163,7 +184,8 @@ def run_loop(
                 rec[TORQUE_APPLIED, k] = applied
             if delivered and command_hdr[CUR_SEQ] != applied_seq:
                 applied_seq = command_hdr[CUR_SEQ]
-                rec[LOOP_DELAY, k] = t_sub - command_hdr[CUR_VALUE1]
+                applied_sample_seq, applied_delay = answers[int(applied_seq)], t_sub - command_hdr[CUR_VALUE1]
+                rec[LOOP_DELAY, k] = applied_delay
             th, w = rk4_step(plant, th, w, t_sub, applied, h)
         if not abs(w) < divergence:  # also catches NaN
             done, diverged = k + 1, True
@@ -177,6 +199,9 @@ def run_loop(
                 break
     plant_state[0], plant_state[1], plant_state[2], plant_state[3] = th, w, applied, last_command
     return done, diverged
+
+
+_PLACEHOLDER = placeholder_arrays()  # the predictor's arguments when the law is another
 
 
 def supported(loop: object) -> str | None:
@@ -265,6 +290,7 @@ def run_compiled(loop: object, config: object) -> dict[str, object]:
         int(law.law_id),
         law.vector,
         law.state,
+        law.kernel_arrays() if law.law_id == PREDICTOR_LAW_ID else _PLACEHOLDER,
         float(law.torque_limit),
         np.array([actuator.torque_limit, actuator.rate_limit]),
         reference,

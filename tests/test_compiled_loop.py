@@ -3,6 +3,8 @@
 - every law, with and without delay (jitter on both paths, the thesis's h(t) on an
   order-preserving line) and with exact feedback or the encoder + Kalman estimator:
   the compiled engine reproduces the Python engine (filterpy's estimator there);
+- the ``predictor`` under the delays it is for (constant, jitter, a play-out buffer,
+  a stall that takes it out of range and back): the same, and its final diagnostics;
 - the same kernels as plain Python (``NUMBA_DISABLE_JIT=1``, a subprocess) give the
   compiled numbers;
 - the disk cache: a second process loads the kernels instead of compiling them;
@@ -21,6 +23,8 @@ import numpy as np
 import pytest
 
 from controller_node.estimator import EstimatorParams, VelocityEstimator
+from controller_node.pid import PidController
+from controller_node.predictor import PredictorController, PredictorParams
 from controller_node.registry import controller_names, make_controller
 from controller_node.velocity_filters import AlphaBeta
 from foundation.delay import parse_delay
@@ -39,12 +43,23 @@ CASES = {
     "playout+ca-kf": ("jitter:0.001:0.006", "const:0.001", "ca", True, 0.005, False),
     "end-stops": ("const:0.002", "none", None, False, 0.0, True),
 }
-KERNEL_LAWS = [name for name in controller_names() if make_controller(name).compiled]  # the predictor has none
+KERNEL_LAWS = [name for name in controller_names() if make_controller(name).compiled]  # all, the predictor too
 STOP_AT_HALF_RAD = EndStop(rack_travel_m=0.004)  # th_s = 0.5 rad on i_rc = 8 mm: sin(t) runs into it at 0.52 s
 
 
+# the predictor's own: where it predicts (a horizon of 100-300 ms), and where it leaves its range (a stall of 1.1 s
+# from t = 1.9 s: its conservative mode, and back to prediction 1 s after the stall)
+PREDICTOR_CASES = {
+    "const 179 ms": ("const:0.179", "none", None, False, 0.0, False),
+    "jitter 80-120 ms + encoder": ("jitter:0.08:0.12", "const:0.002", "cv", False, 0.0, False),
+    "play-out 70 ms over jitter 20-60 ms": ("jitter:0.02:0.06", "none", None, False, 0.07, False),
+    "round trip 150 + 50 ms + encoder": ("const:0.15", "const:0.05", "cv", True, 0.0, False),
+    "stall 1.1 s and back": ("stall:3.0:1.1:0.05", "none", None, True, 0.0, False),
+}
+
+
 def build(law: str, case: str) -> ClosedLoop:
-    command, sensor, model, ordered, playout, end_stops = CASES[case]
+    command, sensor, model, ordered, playout, end_stops = CASES[case] if case in CASES else PREDICTOR_CASES[case]
     return ClosedLoop(
         SbwPlant(PlantParams(end_stop=STOP_AT_HALF_RAD if end_stops else None)),
         make_controller(law),
@@ -118,9 +133,16 @@ def test_the_end_stop_case_reaches_the_stop_and_the_play_out_holds_commands():
 
 def test_auto_runs_the_python_engine_for_a_law_or_filter_without_kernels():
     predictor = ClosedLoop(SbwPlant(), make_controller("predictor"), Sine())
-    assert "predictor" not in KERNEL_LAWS and simulate(predictor, SimConfig(0.01)).engine == "python"
-    with pytest.raises(ValueError, match="cannot run compiled: law PredictorController"):
-        simulate(predictor, SimConfig(0.01), engine="compiled")
+    assert "predictor" in KERNEL_LAWS and simulate(predictor, SimConfig(0.01)).engine == "compiled"
+
+    class SpyPredictor(PredictorController):  # a law whose step is not the kernel's
+        def _law(self, measurement, reference, dt):
+            return super()._law(measurement, reference, dt)
+
+    spied = ClosedLoop(SbwPlant(), SpyPredictor(PredictorParams(), PidController()), Sine())
+    assert simulate(spied, SimConfig(0.01)).engine == "python"
+    with pytest.raises(ValueError, match="cannot run compiled: law SpyPredictor"):
+        simulate(spied, SimConfig(0.01), engine="compiled")
     filtered = ClosedLoop(SbwPlant(), make_controller("pid"), Sine(), sensor=Encoder(), estimator=AlphaBeta())
     assert simulate(filtered, SimConfig(0.01)).engine == "python"
     disturbance = VelocityEstimator(EstimatorParams(model="disturbance"))
@@ -128,6 +150,43 @@ def test_auto_runs_the_python_engine_for_a_law_or_filter_without_kernels():
     assert simulate(modelled, SimConfig(0.01)).engine == "python"
     with pytest.raises(ValueError, match="estimator model 'disturbance' runs in Python"):
         simulate(modelled, SimConfig(0.01), engine="compiled")
+
+
+def test_the_predictor_needs_a_base_law_with_a_kernel():
+    class SpyPid(PidController):
+        def _law(self, measurement, reference, dt):
+            return super()._law(measurement, reference, dt)
+
+    with pytest.raises(ValueError, match="base law SpyPid has no kernel"):
+        PredictorController(PredictorParams(), SpyPid())
+
+
+@pytest.mark.parametrize("case", list(PREDICTOR_CASES))
+def test_compiled_engine_reproduces_the_python_loop_for_the_predictor(case):
+    """The predictor's kernel in the compiled loop, fed the wheel-sample records the Python loop builds: the same
+    run (its observer ignores the Kalman estimate, so even with the encoder only the recorded estimate differs,
+    in its last bits) and the law left in the same state."""
+    config = SimConfig(5.0)
+    loops = {engine: build("predictor", case) for engine in ("compiled", "python")}
+    runs = {engine: simulate(loop, config, engine=engine) for engine, loop in loops.items()}  # type: ignore[arg-type]
+    compiled, python = runs["compiled"], runs["python"]
+    assert (compiled.engine, python.engine) == ("compiled", "python") and len(compiled.time) == len(python.time)
+    for name in FIELDS:
+        np.testing.assert_allclose(getattr(compiled, name), getattr(python, name), rtol=1e-9, atol=1e-9, err_msg=name)
+    np.testing.assert_array_equal(compiled.loop_delay_s, python.loop_delay_s)
+    assert sorted(compiled.gains) == sorted(python.gains)
+    for name, values in python.gains.items():
+        np.testing.assert_allclose(compiled.gains[name], values, rtol=1e-9, atol=1e-12, err_msg=name)
+    mc, mp = compiled.metrics(), python.metrics()
+    assert mc.rms_error_deg == pytest.approx(mp.rms_error_deg, rel=1e-9)
+    assert mc.rms_torque_nm == pytest.approx(mp.rms_torque_nm, rel=1e-9)
+    a, b = loops["compiled"].controller, loops["python"].controller
+    assert (a.status(), a.mode, a.prediction_resets) == (b.status(), b.mode, b.prediction_resets)
+    assert a.gains() == pytest.approx(b.gains(), rel=1e-9, abs=1e-12)
+    assert np.nanmax(python.gains["horizon_ms"]) >= 20.0  # it predicts over a horizon
+    if case.startswith("stall"):  # out of range and back: the conservative mode, then the base law restarted
+        mode = python.gains["mode"]
+        assert np.nanmax(mode) == 1.0 and mode[-1] == 0.0
 
 
 def test_divergence_stops_both_engines_at_the_same_tick():
@@ -150,17 +209,20 @@ from tests.test_compiled_loop import build
 from sim.closed_loop import SimConfig, simulate
 from foundation.jit import JIT_ENABLED
 out = {"jit": JIT_ENABLED}
-for law in sys.argv[2].split(","):
-    for case in sys.argv[3].split(","):
-        m = simulate(build(law, case), SimConfig(0.3), engine="compiled").metrics()
-        out[law + "/" + case] = [m.rms_error_deg, m.rms_torque_nm, m.max_error_deg]
+for key in sys.argv[2].split(","):
+    m = simulate(build(*key.split("/")), SimConfig(0.3), engine="compiled").metrics()
+    out[key] = [m.rms_error_deg, m.rms_torque_nm, m.max_error_deg]
 print(json.dumps(out))
 """
+# every kernel law in every case, and the predictor where it predicts over a horizon (0.12-0.3 s of the 0.3 s run)
+PURE_PYTHON_RUNS = [f"{law}/{case}" for law in KERNEL_LAWS for case in CASES] + [
+    f"predictor/{case}" for case in PREDICTOR_CASES if not case.startswith("stall")
+]
 
 
 def _metrics_in_subprocess(env: dict[str, str]) -> dict:
     proc = subprocess.run(
-        [sys.executable, "-c", _PURE_PYTHON_RUN, str(REPO), ",".join(KERNEL_LAWS), ",".join(CASES)],
+        [sys.executable, "-c", _PURE_PYTHON_RUN, str(REPO), ",".join(PURE_PYTHON_RUNS)],
         env={**os.environ, **env},
         capture_output=True,
         text=True,
@@ -173,6 +235,7 @@ def _metrics_in_subprocess(env: dict[str, str]) -> dict:
 def test_the_same_kernels_as_plain_python_give_the_compiled_numbers():
     pure = _metrics_in_subprocess({"NUMBA_DISABLE_JIT": "1"})
     assert pure.pop("jit") is False
+    assert sorted(pure) == sorted(PURE_PYTHON_RUNS)
     for key, values in pure.items():
         law, case = key.split("/")
         m = simulate(build(law, case), SimConfig(0.3), engine="compiled").metrics()
@@ -260,17 +323,24 @@ def test_loss_of_the_wheel_is_the_same_in_both_engines(stop):
 
 _WARM_PROBE = """
 import json
-from controller_node import disturbance_observer as obs, prediction
+from controller_node import disturbance_observer as obs, prediction, predictor_kernel as pk
+from controller_node.base import limit_torque
+from controller_node.pid import pid_step
 from controller_node.kernels import warm
 from foundation.delay import parse_delay
 from handwheel_node.profiles import Sine
 from controller_node.estimator import EstimatorParams, VelocityEstimator
+from controller_node.pid import PidController
+from controller_node.predictor import PredictorController, PredictorParams
 from controller_node.registry import make_controller
 from sim.closed_loop import ClosedLoop, SimConfig, simulate
 from wheel_node.plant import SbwPlant
 from wheel_node.sensor import Encoder
-kernels = (prediction.predict_state, prediction.torque_step_means, prediction.map_value,  # called from Python
-           obs.propagate_kernel, obs.correct_angle_kernel, obs.correct_state_kernel)
+called = (pk.predictor_law, pk.record_command, pk.publish_gains, pid_step, limit_torque)  # from Python
+inside = (prediction.predict_state, prediction.torque_step_means, prediction.map_value,  # from predictor_law
+          obs.propagate_kernel, obs.correct_angle_kernel, obs.correct_state_kernel, obs.observer_start,
+          obs.observer_correct, obs.observer_reset)
+kernels = called + inside
 warm()
 before = [len(k.signatures) for k in kernels]
 modes = set()
@@ -281,16 +351,21 @@ for sensor in (None, Encoder()):  # exact state and the encoder: both observer u
                           estimator=VelocityEstimator(EstimatorParams(model="cv")) if sensor else None)
         simulate(loop, SimConfig(2.0), engine="python")
         modes.add(law.mode)
-print(json.dumps({"before": before, "after": [len(k.signatures) for k in kernels], "modes": sorted(modes)}))
+after = [len(k.signatures) for k in kernels]
+print(json.dumps({"before": before, "after": after, "called": len(called), "modes": sorted(modes)}))
 """
 
 
 def test_the_controllers_warm_up_compiles_every_kernel_the_predictor_calls():
-    """Nothing compiles inside the 1 kHz loop: the node's ``warm()`` leaves the predictor no new signature."""
+    """Nothing compiles inside the 1 kHz loop: the node's ``warm()`` leaves the predictor no new signature.
+
+    The kernels the class calls from Python are compiled (or loaded) by ``warm()``; those its kernel calls are
+    compiled into it (numba lists their signatures only when it compiles them, not when it loads the caller from
+    the disk cache), and no Python call reaches them in the loop either."""
     proc = subprocess.run(
         [sys.executable, "-c", _WARM_PROBE], cwd=REPO, capture_output=True, text=True, timeout=900, check=True
     )
     counts = json.loads(proc.stdout)
-    assert all(n >= 1 for n in counts["before"]), counts
+    assert all(n >= 1 for n in counts["before"][: counts["called"]]), counts
     assert counts["after"] == counts["before"], counts
     assert counts["modes"] == [0, 1], counts  # both the prediction and the conservative mode ran
