@@ -162,18 +162,11 @@ class PredictorController(ControlLaw):
         self.predictions = np.zeros((2, PREDICTIONS))  # (target time, th_hat) awaiting their instant
         self.vector = np.zeros(P_SIZE)
         v, p = self.vector, params
-        v[P_BASE_ID], v[P_BASE_LIMIT], v[P_STEP], v[P_MAX_STEPS] = (
-            base.law_id,
-            base.torque_limit,
-            p.prediction_step_s,
-            p.max_steps,
-        )
+        v[P_BASE_ID], v[P_BASE_LIMIT] = base.law_id, base.torque_limit
+        v[P_STEP], v[P_MAX_STEPS] = p.prediction_step_s, p.max_steps
         v[P_QUANTILE], v[P_MAX_DELAY], v[P_MAX_JITTER] = p.delay_quantile, p.max_delay_s, p.max_jitter_s
-        v[P_RECOVER], v[P_PREVIEW], v[P_FALLBACK_W] = (
-            p.recover_s,
-            float(p.reference_preview),
-            p.fallback_bandwidth_rad_s,
-        )
+        v[P_RECOVER], v[P_PREVIEW] = p.recover_s, float(p.reference_preview)
+        v[P_FALLBACK_W] = p.fallback_bandwidth_rad_s
         self.reset()
 
     def reset(self) -> None:

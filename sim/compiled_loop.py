@@ -2,16 +2,22 @@
 
 Same loop, same kernels: the plant's ``rk4_step``, the actuator's
 ``actuator_torque``, the encoder's ``encoder_reading``, the law's kernel
-(``controller_node.kernels.law_step`` by ``law_id``), ``limit_torque``, the
-delay lines' ``line_send``/``line_receive`` and the Kalman kernels
-(``controller_node.kalman``, held to filterpy within 1e-9). What the Python
-loop asks of Python objects tick by tick is prepared here as arrays, in the
-same order of calls: the reference at every tick, the sensor delay of every
-tick, the command delay of every tick from the first one a sample reaches the
-controller (the command line sends only then), the encoder's noise draws.
-``supported(loop)`` says why a loop cannot run compiled (a plant, law or
-part that is not the kernels', e.g. the ``predictor`` law, a simple velocity
-filter, the "disturbance" Kalman model); ``simulate`` then runs the Python loop.
+(``controller_node.kernels.law_step`` by ``law_id``; the ``predictor``'s own,
+``controller_node.predictor_kernel.predictor_law`` and ``record_command``, on
+the arrays its class holds, with its base law, observer and prediction
+compiled in), ``limit_torque``, the delay lines' ``line_send``/``line_receive``
+and the Kalman kernels (``controller_node.kalman``, held to filterpy within
+1e-9). What the Python loop asks of Python objects tick by tick is prepared
+here as arrays, in the same order of calls: the reference at every tick, the
+sensor delay of every tick, the command delay of every tick from the first one
+a sample reaches the controller (the command line sends only then), the
+encoder's noise draws. The wheel-sample record the predictor reads
+(``WheelSample``: the sample answered by the command in force and its loop
+delay, as of the sample's sending; its age at the controller) is kept in the
+loop as the Python loop builds it. ``supported(loop)`` says why a loop cannot
+run compiled (a plant, law or part that is not the kernels', e.g. a law whose
+step is overridden, a simple velocity filter, the "disturbance" Kalman model);
+``simulate`` then runs the Python loop.
 Progress is reported at the start and at the end only.
 """
 
