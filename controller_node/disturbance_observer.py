@@ -232,19 +232,26 @@ def propagate_kernel(
     for c in range(1, 6):
         e[0, c] = 0.5 * h * e[1, c]
     e[2, 3] = h  # d0: h d0'
-    ep = np.zeros((3, n))  # (E P)[:3]
+    ep = np.zeros((3, n))  # (E P)[:3]; element loops, not row operations: no temporary arrays
     for r in range(3):
         for c in range(6):
             if e[r, c] != 0.0:
-                ep[r] += e[r, c] * cov[cols[c]]
+                for j in range(n):
+                    ep[r, j] += e[r, c] * cov[cols[c], j]
     epe = np.zeros((3, 3))  # E P E'
     for r in range(3):
         for q in range(3):
             for c in range(6):
                 epe[r, q] += ep[r, cols[c]] * e[q, c]
-    cov[:3] += ep
-    cov[:, :3] += ep.T
-    cov[:3, :3] += epe
+    for r in range(3):  # P += E P, then += (E P)', then += E P E' (in this order on the 3 x 3 corner)
+        for j in range(n):
+            cov[r, j] += ep[r, j]
+    for i in range(n):
+        for r in range(3):
+            cov[i, r] += ep[r, i]
+    for r in range(3):
+        for q in range(3):
+            cov[r, q] += epe[r, q]
     q = acceleration_psd
     cov[TH, TH] += q * h**3 / 3.0
     cov[TH, V] += q * h * h / 2.0
@@ -258,7 +265,11 @@ def correct_angle_kernel(z: np.ndarray, cov: np.ndarray, angle: float, angle_var
     """The EKF update with the encoder angle: K = P H' / (H P H' + R), P = P - K H P."""
     gain = cov[:, TH] / (cov[TH, TH] + angle_var)
     z += gain * (angle - z[TH])
-    cov -= np.outer(gain, cov[TH].copy())
+    row = cov[TH].copy()
+    n = len(z)
+    for i in range(n):  # in place, element by element (np.outer would allocate the n x n product)
+        for j in range(n):
+            cov[i, j] -= gain[i] * row[j]
 
 
 @njit
@@ -273,7 +284,11 @@ def correct_state_kernel(
     gain_angle = (cov[:, TH] * s11 - cov[:, V] * s01) / det  # K = P H' S^-1, by column
     gain_velocity = (cov[:, V] * s00 - cov[:, TH] * s01) / det
     z += gain_angle * (angle - z[TH]) + gain_velocity * (velocity - z[V])
-    cov -= np.outer(gain_angle, cov[TH].copy()) + np.outer(gain_velocity, cov[V].copy())  # P = P - K H P
+    row_angle, row_velocity = cov[TH].copy(), cov[V].copy()
+    n = len(z)
+    for i in range(n):  # P = P - K H P, in place, element by element
+        for j in range(n):
+            cov[i, j] -= gain_angle[i] * row_angle[j] + gain_velocity[i] * row_velocity[j]
 
 
 @njit
