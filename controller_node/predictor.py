@@ -97,7 +97,6 @@ from controller_node.predictor_kernel import (
     initial_scalars,
     predictor_law,
     publish_gains,
-    record_command,
 )
 from foundation.signals import ControlOutput, Measurement, Reference, WheelSample
 
@@ -255,8 +254,8 @@ class PredictorController(ControlLaw):
 
     def step(self, measurement: Measurement, reference: Reference, dt: float) -> ControlOutput:
         out = super().step(measurement, reference, dt)
-        if self._sample is not None:
-            record_command(self.kernel_arrays(), float(self._sample.seq), float(self._sample.stamp_s), out.torque)
+        if self._sample is not None:  # record_command's kernel (timeline_add) on the timeline's two arrays only
+            self.timeline.add(self._sample.seq, self._sample.stamp_s, out.torque)
         return out
 
     def _law(self, measurement: Measurement, reference: Reference, dt: float) -> tuple[float, float]:

@@ -3,9 +3,9 @@
 ``predictor_law(arrays, sample..., reference..., dt)`` is the whole per-sample
 law (the timeline, the applied-command bookkeeping, the delay window, the
 horizon, the mode, eqs. P2-P6, the prediction score, the finite-check reset),
-and ``record_command`` remembers the command sent (after the torque limit).
-``PredictorController`` calls both, and so does the compiled offline loop
-(``sim.compiled_loop``): one source of the law. Its state is the tuple
+and ``record_command`` remembers the command sent (after the torque limit,
+``timeline_add``). ``PredictorController`` calls both, and so does the
+compiled offline loop (``sim.compiled_loop``): one source of the law. Its state is the tuple
 ``arrays`` (``ARRAYS`` names them), held by the class and advanced in place:
 
 - ``params``: the law's numbers (``P_*``); ``scalars``: its state (``S_*``);
@@ -155,7 +155,10 @@ def predictor_law(
 
 @njit
 def record_command(arrays: tuple, seq: float, stamp: float, torque: float) -> None:
-    """The command sent for sample ``seq`` (the torque after the law's limit) enters the timeline."""
+    """The command sent for sample ``seq`` (the torque after the law's limit) enters the timeline.
+
+    The compiled loop's call; the class calls ``timeline_add`` itself (``CommandTimeline.add``: two arrays to
+    hand over from Python rather than the whole state)."""
     timeline_add(arrays[12], arrays[13], seq, stamp, torque)
 
 

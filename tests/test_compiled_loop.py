@@ -326,6 +326,7 @@ import json
 from controller_node import disturbance_observer as obs, prediction, predictor_kernel as pk
 from controller_node.base import limit_torque
 from controller_node.pid import pid_step
+from controller_node.command_timeline import timeline_add
 from controller_node.kernels import warm
 from foundation.delay import parse_delay
 from handwheel_node.profiles import Sine
@@ -336,7 +337,7 @@ from controller_node.registry import make_controller
 from sim.closed_loop import ClosedLoop, SimConfig, simulate
 from wheel_node.plant import SbwPlant
 from wheel_node.sensor import Encoder
-called = (pk.predictor_law, pk.record_command, pk.publish_gains, pid_step, limit_torque)  # from Python
+called = (pk.predictor_law, timeline_add, pk.publish_gains, pid_step, limit_torque)  # from Python
 inside = (prediction.predict_state, prediction.torque_step_means, prediction.map_value,  # from predictor_law
           obs.propagate_kernel, obs.correct_angle_kernel, obs.correct_state_kernel, obs.observer_start,
           obs.observer_correct, obs.observer_reset)
