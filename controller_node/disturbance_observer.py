@@ -153,8 +153,7 @@ class DisturbanceObserver:
         return self.z[W:]
 
     def disturbance(self, velocity: float) -> float:
-        p = self.params
-        return self.offset + map_value(velocity, self.weights, p.map_scale_rad_s, p.map_spacing)
+        return float(observer_disturbance(self.z, self.vector, float(velocity)))
 
     # -- the filter --------------------------------------------------------------------------------------------
 
@@ -337,3 +336,9 @@ def observer_correct(
             for j in range(i + 1, n):
                 cov[i, j] = cov[j, i] = 0.5 * (cov[i, j] + cov[j, i])
     z[B] = min(max(z[B], vector[OBS_B_MIN]), vector[OBS_B_MAX])
+
+
+@njit
+def observer_disturbance(z: np.ndarray, vector: np.ndarray, velocity: float) -> float:
+    """d = d0 + f(th') of eq. (P1) at ``velocity``, as the observer has learned them."""
+    return z[D0] + map_value(velocity, z[W:], vector[OBS_SCALE], vector[OBS_SPACING])

@@ -55,11 +55,12 @@ from controller_node.disturbance_observer import (
     V,
     W,
     observer_correct,
+    observer_disturbance,
     observer_reset,
     observer_start,
     propagate_kernel,
 )
-from controller_node.prediction import map_value, predict_state, preview_reference, torque_step_means
+from controller_node.prediction import predict_state, preview_reference, torque_step_means
 from foundation.jit import njit
 
 MODE_PREDICT, MODE_FALLBACK = 0, 1
@@ -333,7 +334,7 @@ def _fallback(
     e, e_dot, _ = tracking_error(angle, velocity, ref_angle, ref_velocity)
     w = params[P_FALLBACK_W]
     inertia = 1.0 / z[B]
-    disturbance = z[D0] + map_value(ref_velocity, z[W:], obs[OBS_SCALE], obs[OBS_SPACING]) + z[RATE] * horizon
+    disturbance = observer_disturbance(z, obs, ref_velocity) + z[RATE] * horizon
     feedforward = inertia * ref_acceleration + obs[OBS_DAMPING] * ref_velocity + disturbance  # d0 + f at the instant
     return feedforward - inertia * w * w * (e + 2.0 * e_dot / w), e
 

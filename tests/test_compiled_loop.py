@@ -340,7 +340,7 @@ from wheel_node.sensor import Encoder
 called = (pk.predictor_law, timeline_add, pk.publish_gains, pid_step, limit_torque)  # from Python
 inside = (prediction.predict_state, prediction.torque_step_means, prediction.map_value,  # from predictor_law
           obs.propagate_kernel, obs.correct_angle_kernel, obs.correct_state_kernel, obs.observer_start,
-          obs.observer_correct, obs.observer_reset)
+          obs.observer_correct, obs.observer_reset, obs.observer_disturbance)
 kernels = called + inside
 warm()
 before = [len(k.signatures) for k in kernels]
