@@ -202,6 +202,21 @@ def test_divergence_stops_both_engines_at_the_same_tick():
     assert (a.lost_at_s, a.lost_reason) == (b.lost_at_s, b.lost_reason)
 
 
+@pytest.mark.parametrize(("base", "preset"), [("artdc", "tuned"), ("adaptive", ""), ("asmc", "")])
+def test_the_predictor_around_every_base_law_is_the_same_in_both_engines(base, preset):
+    """Its kernel steps the base law by ``law_id`` (law_step), in both engines alike."""
+
+    def loop() -> ClosedLoop:
+        law = make_controller("predictor", {"base": base, "base_preset": preset})
+        return ClosedLoop(SbwPlant(), law, Sine(), command_delay=parse_delay("const:0.05"))
+
+    a, b = simulate(loop(), SimConfig(1.0), engine="compiled"), simulate(loop(), SimConfig(1.0), engine="python")
+    np.testing.assert_allclose(a.torque_command, b.torque_command, rtol=1e-9, atol=1e-9)
+    assert sorted(a.gains) == sorted(b.gains) and any(name.startswith("base_") for name in a.gains)
+    for name, values in b.gains.items():
+        np.testing.assert_allclose(a.gains[name], values, rtol=1e-9, atol=1e-12, err_msg=name)
+
+
 _PURE_PYTHON_RUN = """
 import json, sys
 sys.path.insert(0, sys.argv[1])
