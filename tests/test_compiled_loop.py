@@ -82,6 +82,11 @@ def test_compiled_engine_reproduces_the_python_loop(law, case):
     config = SimConfig(1.0)
     compiled = simulate(build(law, case), config, engine="compiled")
     python = simulate(build(law, case), config, engine="python")
+    assert_same_run(compiled, python)
+
+
+def assert_same_run(compiled, python) -> None:
+    """The two engines' runs of one loop: the same ticks, records, gains and metrics (1e-9)."""
     assert (compiled.engine, python.engine) == ("compiled", "python")
     assert len(compiled.time) == len(python.time)  # the same ticks, up to a divergence if any
     assert compiled.diverged_at_s == python.diverged_at_s
@@ -169,17 +174,8 @@ def test_compiled_engine_reproduces_the_python_loop_for_the_predictor(case):
     config = SimConfig(5.0)
     loops = {engine: build("predictor", case) for engine in ("compiled", "python")}
     runs = {engine: simulate(loop, config, engine=engine) for engine, loop in loops.items()}  # type: ignore[arg-type]
-    compiled, python = runs["compiled"], runs["python"]
-    assert (compiled.engine, python.engine) == ("compiled", "python") and len(compiled.time) == len(python.time)
-    for name in FIELDS:
-        np.testing.assert_allclose(getattr(compiled, name), getattr(python, name), rtol=1e-9, atol=1e-9, err_msg=name)
-    np.testing.assert_array_equal(compiled.loop_delay_s, python.loop_delay_s)
-    assert sorted(compiled.gains) == sorted(python.gains)
-    for name, values in python.gains.items():
-        np.testing.assert_allclose(compiled.gains[name], values, rtol=1e-9, atol=1e-12, err_msg=name)
-    mc, mp = compiled.metrics(), python.metrics()
-    assert mc.rms_error_deg == pytest.approx(mp.rms_error_deg, rel=1e-9)
-    assert mc.rms_torque_nm == pytest.approx(mp.rms_torque_nm, rel=1e-9)
+    python = runs["python"]
+    assert_same_run(runs["compiled"], python)
     a, b = loops["compiled"].controller, loops["python"].controller
     assert (a.status(), a.mode, a.prediction_resets) == (b.status(), b.mode, b.prediction_resets)
     assert a.gains() == pytest.approx(b.gains(), rel=1e-9, abs=1e-12)
