@@ -26,6 +26,15 @@ payload into exactly one class, checked in this order:
                   receiver resynchronises on it so the next one is ok
   ok              fresh, counter exactly one ahead: the only class delivered
 
+A payload byte-identical to one decoded recently (the last ``DECODED_MEMO``
+distinct payloads) is not decoded again: its decoding is a function of its
+bytes alone, so the memo changes no class, only the cost. A flood of copies
+of real messages (the cheapest valid-looking load) then costs 2.3 us per copy
+in the receiver's callback instead of 22 us of JSON decoding under the
+interpreter's lock that the node's loop needs (measured: with every copy of a
+10 000/s-per-key flood arriving, 10.6 % deadline misses and 2 watchdog trips
+without the memo, 0.3-0.7 % and none with it; ``tests/test_hostile_traffic.py``).
+
 Freshness is judged before the counter (AUTOSAR's profile 4 has no freshness
 check of its own): an old message is stale even when its counter is also wrong.
 
@@ -68,6 +77,7 @@ E2EClass = Literal["ok", "repeated", "wrong_sequence", "lost_some", "stale", "co
 E2E_CLASSES: tuple[E2EClass, ...] = ("ok", "repeated", "wrong_sequence", "lost_some", "stale", "corrupt", "wrong_id")
 
 _TRAILER = b',"crc":'
+DECODED_MEMO = 64  # distinct payloads whose decoding a receiver remembers
 _MAX_CRC_DIGITS = 10  # 2**32 - 1 has 10 digits
 
 
@@ -166,13 +176,15 @@ class E2ECounts:
 class E2EReceiver(Generic[M]):
     """Classifies every payload received on one key; only ``ok`` messages come back. No clock: ``now_ns`` in."""
 
-    def __init__(self, cls: type[M], key: str, params: E2EParams | None = None) -> None:
+    def __init__(self, cls: type[M], key: str, params: E2EParams | None = None, memo: int = DECODED_MEMO) -> None:
         self.cls = cls
         self.key = key
         self.data_id = data_id(key)
         self.params = params or E2EParams()
         self.counts = E2ECounts()
         self.last_reason = ""  # why the newest refused payload was refused
+        self._decoded: dict[bytes, M | E2EError] = {}  # payload -> its decoding, the last ``memo`` distinct ones
+        self._memo = memo
         self.reset(count=False)
 
     def reset(self, count: bool = True) -> None:
@@ -188,15 +200,29 @@ class E2EReceiver(Generic[M]):
 
     def receive(self, payload: bytes | bytearray, now_ns: int) -> tuple[E2EClass, M | None]:
         """The class of one payload, and its message if (and only if) ok."""
-        try:
-            message = unprotect(self.cls, payload, self.data_id)
-        except E2EError as exc:
-            return self._refuse(exc.kind, str(exc)), None
+        message = self._decode(bytes(payload))
+        if isinstance(message, E2EError):
+            return self._refuse(message.kind, str(message)), None
         kind = self._classify(message, now_ns)
         if kind != "ok":
             return self._refuse(kind, f"{self.cls.SCHEMA} seq {message.seq}: {kind}"), None
         self.counts.by_class["ok"] += 1
         return "ok", message
+
+    def _decode(self, payload: bytes) -> M | E2EError:
+        """``unprotect`` of the payload, or the error it raises; remembered for the last distinct payloads."""
+        memo = self._decoded
+        decoded = memo.get(payload)
+        if decoded is None:
+            try:
+                decoded = unprotect(self.cls, payload, self.data_id)
+            except E2EError as exc:
+                decoded = exc.with_traceback(None)  # no frames kept alive by the memo
+            if self._memo:
+                if len(memo) >= self._memo:
+                    del memo[next(iter(memo))]  # the oldest
+                memo[payload] = decoded
+        return decoded
 
     def _refuse(self, kind: E2EClass, reason: str) -> E2EClass:
         self.counts.by_class[kind] += 1

@@ -154,6 +154,30 @@ def test_each_class():
     assert receiver.counts.as_counters("torque")["e2e.torque.stale"] == 3
 
 
+def test_copies_are_classified_as_a_fresh_decode_would_without_decoding_them_again(monkeypatch):
+    import foundation.e2e as e2e
+
+    decoded = []
+    real = e2e.unprotect
+    monkeypatch.setattr(e2e, "unprotect", lambda cls, payload, i: decoded.append(payload) or real(cls, payload, i))
+    damaged = wire(command(3))[:-3] + b"0}"
+    # copies of the newest, of an older one, of a damaged one, a copy arriving late, then more distinct payloads
+    # than the memo holds, and a copy of the first again (forgotten by then: decoded again)
+    stream = [(wire(command(s)), T0 + s * MS + DELAY + late * MS) for s, late in [(1, 0), (2, 0), (2, 0), (1, 0)]]
+    stream += [(wire(command(3)), T0 + 3 * MS + DELAY), (wire(command(2)), T0 + 400 * MS), (damaged, T0), (damaged, T0)]
+    stream += [(wire(command(s)), T0 + s * MS + DELAY) for s in range(4, 4 + e2e.DECODED_MEMO + 10)]
+    stream += [(wire(command(1)), T0 + 300 * MS)]
+    memo, plain = E2EReceiver(TorqueCommand, KEY), E2EReceiver(TorqueCommand, KEY, memo=0)
+    classes = [memo.receive(p, t)[0] for p, t in stream]
+    with_memo = len(decoded)
+    assert classes == [plain.receive(p, t)[0] for p, t in stream]
+    assert len(decoded) - with_memo == len(stream)  # without the memo: every payload decoded
+    assert classes[:8] == ["ok", "ok", "repeated", "wrong_sequence", "ok", "stale", "corrupt", "corrupt"]
+    assert memo.counts == plain.counts and memo.last_reason == plain.last_reason
+    assert with_memo == len({p for p, _ in stream}) + 1  # each distinct payload once, the forgotten one twice
+    assert len(memo._decoded) == e2e.DECODED_MEMO  # bounded
+
+
 def test_freshness_follows_the_fastest_transit_and_tolerates_clock_drift():
     receiver = E2EReceiver(TorqueCommand, KEY, E2EParams(max_age_s=0.05))
     assert receive(receiver, 1, at_ms=1 + 30) == "ok"  # a slow first message: the reference is 30 ms
