@@ -4,9 +4,11 @@ One run of the three nodes (1 kHz, the chapter-2 adaptive law on sin(t)):
 ``--duration`` s unflooded, then ``--duration`` s while ``tests/rogue_publisher.py
 flood`` publishes copies of the newest real message of each control key
 (hand-wheel command, wheel state, torque command) at ``--rate`` per key (10 kHz:
-ten times the loop rate), as control traffic (express, real-time priority). Each
-copy passes its receiver's CRC and data-ID checks and is refused on its counter
-(repeated or wrong sequence): the most work a well-formed flood can cost.
+ten times the loop rate), as control traffic (real-time priority) that Zenoh
+batches, so that every copy reaches its receivers, from a process at SCHED_FIFO
+ten below the nodes (an attacker with a CPU of its own). Each copy passes its
+receiver's CRC and data-ID checks and is refused on its counter (repeated or
+wrong sequence): the most work a well-formed flood of copies can cost.
 
 Targets: under the flood, deadline misses < 0.5 % and the loop delay (sample ->
 actuation, the wheel's clock) p99 <= 2 ms, i.e. every applied command answers
@@ -89,6 +91,7 @@ def main() -> int:
         endpoints = [x for port in ports.mesh().values() for x in ("-e", f"tcp/127.0.0.1:{port}")]
         command = [sys.executable, "-m", "tests.rogue_publisher", "--vehicle", vehicle, *endpoints, "flood"]
         command += ["--rate", str(args.rate), "--seconds", str(args.duration + 3.0)]
+        command += ["--rt-priority", str(max(args.rt_priority - 10, 0))]
         flood = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE, stderr=sys.stderr, text=True)
         time.sleep(2.0)  # the flooder captures traffic first, then floods
         log(f"flooded window, {args.duration:g} s at {args.rate:g}/s per key")

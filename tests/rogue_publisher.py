@@ -18,12 +18,13 @@ rogue  N messages per key in ten kinds, each with a known E2E class at the recei
                                                                 if the next real one came first
        lossless (CongestionControl.BLOCK), so every one reaches the subscribers.
 flood  copies of the newest real message of each key at HZ per key, as control
-       traffic (DROP, real-time priority, express), never waiting for a congested
-       link: the heaviest valid-looking load, each one that arrives fully checked
-       by its receiver. It reports what it attempted; the receivers count what
-       arrived. ``--rt-priority`` runs it SCHED_FIFO (below the nodes' 50), as
-       an attacker with a CPU of its own: at normal priority beside the 1 kHz
-       loop on 2 cores it reached about half of 10 000/s per key.
+       traffic (DROP, real-time priority) batched by Zenoh, never waiting for a
+       congested link: the heaviest valid-looking load, every copy reaching its
+       receivers and checked there (``--express``: one write per copy, as the
+       nodes publish; then Zenoh dropped 85-97 % of them at this sender, measured
+       at 10 000/s beside the 1 kHz loop on 2 cores). It reports what it
+       attempted; the receivers count what arrived. ``--rt-priority`` runs it
+       SCHED_FIFO (below the nodes' 50), as an attacker with a CPU of its own.
 
 At the end it prints one JSON object: what it sent per key and kind, and per key
 how many messages it expects in each set of classes ("expected"). A reordered or
@@ -41,7 +42,6 @@ import json
 import os
 import random
 import sys
-import threading
 import time
 import zlib
 from collections import deque
@@ -71,30 +71,36 @@ EXPECTED = {
 }
 FRESH_S, STALE_S = 0.15, 0.25  # a capture younger than this when sent arrives fresh; older, stale (max age 0.2 s)
 HISTORY = 3000
+CAPTURE_FIFO = 8192  # real messages per key between two polls, at most
 FIELD_BEYOND = {"handwheel_command": "angle_rad", "wheel_state": "measured_angle_rad", "torque_command": "torque_nm"}
 
 
 class Capture:
-    """The newest real payloads of one key (raw bytes and decoded), from a subscriber callback."""
+    """The newest real payloads of one key (raw bytes and decoded), polled from Zenoh's FIFO channel.
 
-    def __init__(self, name: str, cls: type[Message], key: str) -> None:
+    The sending thread polls it itself: no Python callback on Zenoh's threads. A callback per real message
+    contended for the interpreter's lock with the sending loop, which then reached 850-5 900 of 10 000
+    messages per second per key at SCHED_FIFO 40 (measured beside the 1 kHz loop on 2 cores).
+    """
+
+    def __init__(self, name: str, cls: type[Message], key: str, fifo: zenoh.handlers.FifoChannel) -> None:
         self.name, self.cls, self.key, self.id = name, cls, key, data_id(key)
         self.recent: deque[tuple[bytes, Message]] = deque(maxlen=HISTORY)
-        self.lock = threading.Lock()
+        self._fifo = fifo
 
-    def __call__(self, sample: zenoh.Sample) -> None:
-        payload = sample.payload.to_bytes()
-        try:
-            message = unprotect(self.cls, payload, self.id)
-        except MessageError:
-            return  # our own rogue traffic, or anyone else's
-        with self.lock:
+    def poll(self) -> None:
+        """Take what arrived since the last poll."""
+        while (sample := self._fifo.try_recv()) is not None:
+            payload = sample.payload.to_bytes()
+            try:
+                message = unprotect(self.cls, payload, self.id)
+            except MessageError:
+                continue  # anyone else's rogue traffic
             if not self.recent or message.seq > self.recent[-1][1].seq:
                 self.recent.append((payload, message))
 
     def newest(self, back: int = 0) -> tuple[bytes, Message]:
-        with self.lock:
-            return self.recent[-1 - min(back, len(self.recent) - 1)]
+        return self.recent[-1 - min(back, len(self.recent) - 1)]
 
 
 def expectation(kind: str, source: Message) -> str:
@@ -152,6 +158,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--rate", type=float, default=10_000.0, help="flood: messages per second per key")
     parser.add_argument("--seconds", type=float, default=4.0, help="how long to send")
     parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--express", action="store_true", help="flood: one write per copy (default: batched)")
     parser.add_argument(
         "--rt-priority", type=int, default=0, help="SCHED_FIFO priority (0: normal): an attacker with its own CPU"
     )
@@ -170,11 +177,12 @@ def main(argv: list[str] | None = None) -> int:
         captures = {}
         entities: list[object] = []
         for name, cls in STREAMS.items():
-            capture = Capture(name, cls, getattr(keys, name))
-            captures[name] = capture
-            entities.append(session.declare_subscriber(capture.key, capture, allowed_origin=zenoh.Locality.REMOTE))
+            key = getattr(keys, name)
+            fifo = zenoh.handlers.FifoChannel(CAPTURE_FIFO)
+            entities.append(subscriber := session.declare_subscriber(key, fifo, allowed_origin=zenoh.Locality.REMOTE))
+            captures[name] = Capture(name, cls, key, subscriber.handler)
         deadline = time.monotonic() + 30.0
-        while any(len(c.recent) < 1100 for c in captures.values()):  # enough history for replays
+        while poll(captures) and any(len(c.recent) < 1100 for c in captures.values()):  # history for replays
             if time.monotonic() > deadline:
                 have = {name: len(c.recent) for name, c in captures.items()}
                 print(json.dumps({"error": f"not enough real traffic to capture in 30 s: {have}"}), flush=True)
@@ -192,7 +200,7 @@ def main(argv: list[str] | None = None) -> int:
             }
             rogue(captures, pubs, sent, expected, args.per_key, args.seconds, random.Random(args.seed), foreign_id)
         else:
-            pubs = {name: control_publisher(session, c.key) for name, c in captures.items()}
+            pubs = {name: flood_publisher(session, c.key, args.express) for name, c in captures.items()}
             flood(captures, pubs, sent, args.rate, args.seconds)
         for pub in pubs.values():
             pub.undeclare()
@@ -204,12 +212,30 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def flood_publisher(session: zenoh.Session, key: str, express: bool) -> zenoh.Publisher:
+    if express:
+        return control_publisher(session, key)
+    return session.declare_publisher(
+        key,
+        encoding=zenoh.Encoding.APPLICATION_JSON,
+        congestion_control=zenoh.CongestionControl.DROP,
+        priority=zenoh.Priority.REAL_TIME,
+    )
+
+
+def poll(captures: dict[str, Capture]) -> bool:
+    for capture in captures.values():
+        capture.poll()
+    return True
+
+
 def rogue(captures, pubs, sent, expected, per_key: int, seconds: float, rng: random.Random, foreign_id: int) -> None:
     """``per_key`` messages per key, the kinds in turn, spread evenly over ``seconds``."""
     plan = [KINDS[i % len(KINDS)] for i in range(per_key)]
     rng.shuffle(plan)
     start = time.monotonic()
     for i, kind in enumerate(plan):
+        poll(captures)
         for name, capture in captures.items():
             payloads = forged(capture, kind, rng, foreign_id)
             source = capture.newest(21 if kind == "reorder" else 0)[1]
@@ -231,6 +257,7 @@ def flood(captures, pubs, sent, rate_hz: float, seconds: float) -> None:
     done = 0  # per key
     while (elapsed := time.monotonic() - start) < seconds:
         burst = min(int(rate_hz * elapsed) - done, 200)  # behind schedule: catch up, a bounded burst at a time
+        poll(captures)
         for name, capture in captures.items():
             payload = capture.newest()[0]
             for _ in range(burst):

@@ -8,9 +8,10 @@ counted in its class; none is accepted (each receiver's ok count never exceeds
 what the real sender sent); no node crashes; the loop keeps tracking.
 
 Flood (``rogue_publisher.py flood``): copies of the newest real messages at ten
-times the loop rate on each control key. The loop stays engaged, the loop
+times the loop rate on each control key, batched so that they arrive, from a
+process at SCHED_FIFO 40 (below the nodes). The loop stays engaged, the loop
 delay stays bounded (latest value wins: no backlog builds up anywhere), every
-copy is refused. The deadline-miss target (< 0.5 %) is measured in
+copy that arrives is refused. The deadline-miss target (< 0.5 %) is measured in
 ``benchmarks/flood.py``, side by side with an unflooded run.
 """
 
