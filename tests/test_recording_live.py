@@ -1,4 +1,5 @@
-"""Recording a real 20 s loop at 1 kHz: nothing lost, every message valid, a SIGKILLed recorder, report, replay.
+"""Recording a real 20 s loop at 1 kHz: nothing lost by the recorder, every message valid, a SIGKILLed recorder,
+report, replay.
 
 Two live runs, each shared by the module (module-scoped fixtures):
 
@@ -6,16 +7,15 @@ Two live runs, each shared by the module (module-scoped fixtures):
   ``sbw record`` child, starts before the nodes and sees them come up). Per
   channel the messages equal the source's sequence span; a gap may only be
   what a publisher dropped on the recorder's link under CPU starvation (its
-  latest-value ``CongestionControl.DROP``): at most 10 messages in a row
-  (measured: 4 in a row once, during the nodes' start-up at SCHED_FIFO 50,
-  which starved the recorder's receive threads; 1 once, mid-run),
-  at most one in a thousand, reported. A recorder that falls behind by its
-  queue loses thousands in a row. No witness subscriber in this run: on this 2-core
-  machine the nodes take 1.5 cores and the recorder 0.3-0.4, and a witness
-  (0.14 more) tipped it over (measured: runs stretched to 97 s, the recorder's
-  queue overflowed, 14 000-37 000 messages in a row lost). Every channel has a
-  JSON Schema and every message validates (the Foxglove ones also as
-  foxglove-sdk's own types).
+  latest-value ``CongestionControl.DROP``): at most 10 messages in a row and
+  one in a thousand, reported (measured: 4 in a row once, 2 s into the run as
+  the controller came up; 1 once, mid-run; none in two other runs). A recorder
+  that falls behind by its queue loses thousands in a row. No witness
+  subscriber in this run: on this 2-core machine the nodes take 1.5 cores and
+  the recorder 0.3-0.4, and a witness (0.14 more) tipped it over (measured:
+  runs stretched to 97 s, the recorder's queue overflowed, 14 000-37 000
+  messages in a row lost). Every channel has a JSON Schema and every message
+  validates (the Foxglove ones also as foxglove-sdk's own types).
 - ``killed``: the same demo without ``--record``, watched by the test's own
   plain subscriber to ``sbw/<vehicle>/**`` (Zenoh's FIFO, read after the run),
   and ``sbw record -o killed.mcap`` started once the loop runs and SIGKILLed 8 s
