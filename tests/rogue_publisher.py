@@ -71,26 +71,28 @@ EXPECTED = {
 }
 FRESH_S, STALE_S = 0.15, 0.25  # a capture younger than this when sent arrives fresh; older, stale (max age 0.2 s)
 HISTORY = 3000
-CAPTURE_FIFO = 8192  # real messages per key between two polls, at most
+CAPTURE_RING = 8192  # the newest real messages per key kept between two polls
 FIELD_BEYOND = {"handwheel_command": "angle_rad", "wheel_state": "measured_angle_rad", "torque_command": "torque_nm"}
 
 
 class Capture:
-    """The newest real payloads of one key (raw bytes and decoded), polled from Zenoh's FIFO channel.
+    """The newest real payloads of one key (raw bytes and decoded), polled from Zenoh's ring channel.
 
     The sending thread polls it itself: no Python callback on Zenoh's threads. A callback per real message
     contended for the interpreter's lock with the sending loop, which then reached 850-5 900 of 10 000
-    messages per second per key at SCHED_FIFO 40 (measured beside the 1 kHz loop on 2 cores).
+    messages per second per key at SCHED_FIFO 40 (measured beside the 1 kHz loop on 2 cores). A ring, not a
+    FIFO: a FIFO that fills while the sender is held up blocks Zenoh's receive thread (the suspect for a rogue
+    run that did not finish in 120 s, once, under load); a ring drops the oldest, and only the newest matter.
     """
 
-    def __init__(self, name: str, cls: type[Message], key: str, fifo: zenoh.handlers.FifoChannel) -> None:
+    def __init__(self, name: str, cls: type[Message], key: str, ring: zenoh.handlers.RingChannel) -> None:
         self.name, self.cls, self.key, self.id = name, cls, key, data_id(key)
         self.recent: deque[tuple[bytes, Message]] = deque(maxlen=HISTORY)
-        self._fifo = fifo
+        self._ring = ring
 
     def poll(self) -> None:
         """Take what arrived since the last poll."""
-        while (sample := self._fifo.try_recv()) is not None:
+        while (sample := self._ring.try_recv()) is not None:
             payload = sample.payload.to_bytes()
             try:
                 message = unprotect(self.cls, payload, self.id)
@@ -178,8 +180,8 @@ def main(argv: list[str] | None = None) -> int:
         entities: list[object] = []
         for name, cls in STREAMS.items():
             key = getattr(keys, name)
-            fifo = zenoh.handlers.FifoChannel(CAPTURE_FIFO)
-            entities.append(subscriber := session.declare_subscriber(key, fifo, allowed_origin=zenoh.Locality.REMOTE))
+            ring = zenoh.handlers.RingChannel(CAPTURE_RING)
+            entities.append(subscriber := session.declare_subscriber(key, ring, allowed_origin=zenoh.Locality.REMOTE))
             captures[name] = Capture(name, cls, key, subscriber.handler)
         deadline = time.monotonic() + 30.0
         while poll(captures) and any(len(c.recent) < 1100 for c in captures.values()):  # history for replays
