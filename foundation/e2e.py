@@ -33,7 +33,8 @@ of real messages (the cheapest valid-looking load) then costs 2.3 us per copy
 in the receiver's callback instead of 22 us of JSON decoding under the
 interpreter's lock that the node's loop needs (measured: with every copy of a
 10 000/s-per-key flood arriving, 10.6 % deadline misses and 2 watchdog trips
-without the memo, 0.3-0.7 % and none with it; ``tests/test_hostile_traffic.py``).
+without the memo; with it, none, and 0.1-0.7 % misses in the 4 s window of
+``tests/test_hostile_traffic.py``, 0.6-2.1 % over ``benchmarks/flood.py``'s 15 s).
 
 Freshness is judged before the counter (AUTOSAR's profile 4 has no freshness
 check of its own): an old message is stale even when its counter is also wrong.

@@ -79,10 +79,10 @@ class Capture:
     """The newest real payloads of one key (raw bytes and decoded), polled from Zenoh's ring channel.
 
     The sending thread polls it itself: no Python callback on Zenoh's threads. A callback per real message
-    contended for the interpreter's lock with the sending loop, which then reached 850-5 900 of 10 000
+    contended for the interpreter's lock with the sending loop, which then reached 850-6 900 of 10 000
     messages per second per key at SCHED_FIFO 40 (measured beside the 1 kHz loop on 2 cores). A ring, not a
-    FIFO: a FIFO that fills while the sender is held up blocks Zenoh's receive thread (the suspect for a rogue
-    run that did not finish in 120 s, once, under load); a ring drops the oldest, and only the newest matter.
+    FIFO: a FIFO that fills while the sender is held up (its lossless puts wait for the slowest subscriber)
+    blocks Zenoh's receive thread; a ring drops the oldest, and only the newest matter.
     """
 
     def __init__(self, name: str, cls: type[Message], key: str, ring: zenoh.handlers.RingChannel) -> None:
@@ -184,7 +184,7 @@ def main(argv: list[str] | None = None) -> int:
             entities.append(subscriber := session.declare_subscriber(key, ring, allowed_origin=zenoh.Locality.REMOTE))
             captures[name] = Capture(name, cls, key, subscriber.handler)
         deadline = time.monotonic() + 30.0
-        while poll(captures) and any(len(c.recent) < 1100 for c in captures.values()):  # history for replays
+        while poll(captures) < 1100:  # enough history for replays
             if time.monotonic() > deadline:
                 have = {name: len(c.recent) for name, c in captures.items()}
                 print(json.dumps({"error": f"not enough real traffic to capture in 30 s: {have}"}), flush=True)
@@ -225,10 +225,11 @@ def flood_publisher(session: zenoh.Session, key: str, express: bool) -> zenoh.Pu
     )
 
 
-def poll(captures: dict[str, Capture]) -> bool:
+def poll(captures: dict[str, Capture]) -> int:
+    """Take what arrived on every key; the shortest history held."""
     for capture in captures.values():
         capture.poll()
-    return True
+    return min(len(capture.recent) for capture in captures.values())
 
 
 def rogue(captures, pubs, sent, expected, per_key: int, seconds: float, rng: random.Random, foreign_id: int) -> None:
