@@ -81,8 +81,8 @@ class Capture:
     The sending thread polls it itself: no Python callback on Zenoh's threads. A callback per real message
     contended for the interpreter's lock with the sending loop, which then reached 850-6 900 of 10 000
     messages per second per key at SCHED_FIFO 40 (measured beside the 1 kHz loop on 2 cores). A ring, not a
-    FIFO: a FIFO that fills while the sender is held up (its lossless puts wait for the slowest subscriber)
-    blocks Zenoh's receive thread; a ring drops the oldest, and only the newest matter.
+    FIFO: a FIFO that fills while the sender is held up (its lossless puts may block) blocks Zenoh's
+    receive thread; a ring drops the oldest, and only the newest matter.
     """
 
     def __init__(self, name: str, cls: type[Message], key: str, ring: zenoh.handlers.RingChannel) -> None:

@@ -33,6 +33,7 @@ STREAMS = {
 }
 NODES = ("wheel", "controller", "handwheel")
 ROGUE_PER_KEY = 10_000
+ROGUE_TIMEOUT_S = 300.0  # its 4 s plan takes 50-66 s here, beside a bare demo too (cause not found); once over 120 s
 START_TIMEOUT_S = 90.0  # the loop's start-up (imports at normal priority on a loaded machine): not under test
 
 
@@ -87,9 +88,6 @@ def deltas(before: dict, after: dict, node: str, stream: str) -> dict[str, float
     return {
         c: counter(after[node], f"e2e.{stream}.{c}") - counter(before[node], f"e2e.{stream}.{c}") for c in E2E_CLASSES
     }
-
-
-ROGUE_TIMEOUT_S = 300.0  # its 4 s plan takes 50-66 s here (lossless puts wait for the slowest subscriber), once >120 s
 
 
 @pytest.mark.zenoh
@@ -155,5 +153,5 @@ def test_a_flood_at_ten_times_the_loop_rate_is_refused_without_a_backlog(cluster
         pytest.skip(
             f"the flooder reached {min(reached):.0f}/s per key, not ten times the loop rate: below the nodes' "
             "priority on this 2-core machine it gets only what the loop, busier under its copies, leaves "
-            "(9 995-9 999/s alone, 6 700/s once in the suite); the loop held at that rate"
+            "(9 995-9 999/s alone, 6 210-6 700/s in two suite runs); the loop held at that rate"
         )
