@@ -71,14 +71,15 @@ def open_session(settings: ZenohSettings, node: str) -> zenoh.Session:
         raise ValueError(f"cannot open a zenoh session: {one_line(exc)}") from None
 
 
-def control_publisher(session: zenoh.Session, key: str) -> zenoh.Publisher:
-    """Latest-value-wins control traffic: drop under congestion, real-time priority, no batching."""
+def control_publisher(session: zenoh.Session, key: str, express: bool = True) -> zenoh.Publisher:
+    """Latest-value-wins control traffic: drop under congestion, real-time priority, no batching (``express``;
+    False lets Zenoh batch, as a flood that means to arrive does)."""
     return session.declare_publisher(
         key,
         encoding=zenoh.Encoding.APPLICATION_JSON,
         congestion_control=zenoh.CongestionControl.DROP,
         priority=zenoh.Priority.REAL_TIME,
-        express=True,
+        express=express,
     )
 
 

@@ -159,9 +159,11 @@ class Cluster:
             raise AssertionError(f"the router is not listening after 20 s\n{self.logs()}")
         return child
 
-    def start_loop(self, topology: str = "p2p") -> None:
+    def start_loop(self, topology: str = "p2p", rate_hz: float | None = None) -> None:
+        """The three nodes; ``rate_hz`` for the wheel and the hand-wheel (the controller answers samples)."""
         for name in NODE_NAMES:
-            self.start_node(name, topology)
+            rate = ["--rate", str(rate_hz)] if rate_hz is not None and name != "controller" else []
+            self.start_node(name, topology, extra=rate)
 
     def stderr(self, name: str) -> str:
         child = self.children[name]

@@ -202,7 +202,7 @@ def main(argv: list[str] | None = None) -> int:
             }
             rogue(captures, pubs, sent, expected, args.per_key, args.seconds, random.Random(args.seed), foreign_id)
         else:
-            pubs = {name: flood_publisher(session, c.key, args.express) for name, c in captures.items()}
+            pubs = {name: control_publisher(session, c.key, express=args.express) for name, c in captures.items()}
             flood(captures, pubs, sent, args.rate, args.seconds)
         for pub in pubs.values():
             pub.undeclare()
@@ -212,17 +212,6 @@ def main(argv: list[str] | None = None) -> int:
         session.close()
     print(json.dumps({"sent": sent, "expected": expected}), flush=True)
     return 0
-
-
-def flood_publisher(session: zenoh.Session, key: str, express: bool) -> zenoh.Publisher:
-    if express:
-        return control_publisher(session, key)
-    return session.declare_publisher(
-        key,
-        encoding=zenoh.Encoding.APPLICATION_JSON,
-        congestion_control=zenoh.CongestionControl.DROP,
-        priority=zenoh.Priority.REAL_TIME,
-    )
 
 
 def poll(captures: dict[str, Capture]) -> int:

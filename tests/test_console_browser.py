@@ -51,9 +51,7 @@ def vehicle(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict]:
     http_port = free[5]
     try:
         observer = cluster.observer()
-        for name in ("wheel", "controller", "handwheel"):
-            rate = ["--rate", str(LOOP_RATE_HZ)] if name != "controller" else []  # the controller answers samples
-            cluster.start_node(name, extra=rate)
+        cluster.start_loop(rate_hz=LOOP_RATE_HZ)
         cluster.spawn(
             "console",
             [
