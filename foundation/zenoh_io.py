@@ -8,6 +8,15 @@ The control keys are end-to-end protected (``foundation.e2e``):
 classifies every payload in the callback (a few microseconds, never blocking)
 and keeps only the newest *ok* message, so a flood of bad or replayed
 payloads can neither reach the loop nor push the newest good one out.
+
+Every session's real-time transmission queue holds ``REAL_TIME_TX_QUEUE``
+batches instead of Zenoh's 2: an express message is a batch of its own, and
+a DROP publisher waits at most 1 ms for room, so with 2 a sending thread held
+off its core for about 3 ms (two cores, several real-time processes) dropped
+the messages of those milliseconds on every link, the recorder's included.
+The queue fills only while the link's sender is held up (after it, the
+receivers' latest-value inputs keep the newest); in steady state it is
+empty. ``--cfg`` overrides it.
 """
 
 from __future__ import annotations
@@ -25,6 +34,8 @@ from foundation.messages import Message
 from foundation.zenoh_settings import LOOPBACK, ROUTER_PORT, ZenohSettings, loopback_mesh
 
 M = TypeVar("M", bound=Message)
+
+REAL_TIME_TX_QUEUE = 16  # batches: about 16 ms of 1 kHz express messages per link
 
 
 def one_line(exc: BaseException) -> str:
@@ -53,6 +64,7 @@ def build_config(settings: ZenohSettings, node: str) -> zenoh.Config:
             conf.insert_json5("listen/endpoints", json.dumps(list(settings.listen)))
         if settings.no_multicast_scouting:
             conf.insert_json5("scouting/multicast/enabled", "false")
+        conf.insert_json5("transport/link/tx/queue/size/real_time", str(REAL_TIME_TX_QUEUE))
         for item in settings.cfg:
             key, sep, value = item.partition(":")
             if not sep:

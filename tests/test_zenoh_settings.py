@@ -18,8 +18,9 @@ import sys
 from pathlib import Path
 
 import pytest
+import zenoh
 
-from foundation.zenoh_io import build_config
+from foundation.zenoh_io import REAL_TIME_TX_QUEUE, build_config
 from foundation.zenoh_settings import DEFAULT_PORTS, ROUTER_PORT, ZenohSettings, add_zenoh_args, loopback_mesh
 
 REPO = Path(__file__).resolve().parents[1]
@@ -195,3 +196,13 @@ def test_cli_bad_zenoh_flags_exit_2_with_one_line(argv, tmp_path):
     assert "error" in lines[0]
     assert "Traceback" not in proc.stderr
     assert proc.stdout == ""
+
+
+def test_every_session_queues_more_real_time_batches_than_zenohs_default_and_cfg_overrides_it(tmp_path):
+    queue = "transport/link/tx/queue/size/real_time"
+    assert get(zenoh.Config(), queue) < REAL_TIME_TX_QUEUE  # Zenoh's own default (2)
+    path = tmp_path / "zenoh.json5"
+    path.write_text('{ mode: "client" }')
+    for settings in (ZenohSettings(), ZenohSettings(mode="client"), ZenohSettings(config_file=str(path))):
+        assert get(build_config(settings, "wheel"), queue) == REAL_TIME_TX_QUEUE
+    assert get(build_config(ZenohSettings(cfg=(f"{queue}:4",)), "wheel"), queue) == 4
