@@ -2,7 +2,7 @@
 
 Starts the wheel, controller and hand-wheel nodes (SCHED_FIFO ``--rt-priority``)
 as ``sbw demo`` does, then alternates windows of ``--duration`` s without and
-with a recorder (``sbw record``, a process of its own at normal priority, as
+with a recorder (``sbw record``, a process of its own at SCHED_FIFO 10 below the nodes, as
 ``sbw demo --record`` starts it; ``--recorder-rt-priority`` for another), ``--rounds`` times, so that slow
 drifts of a shared machine fall on both sides alike. Per side: the wheel's
 deadline-miss ratio and sample-to-actuation delay (its own clock), and for the
@@ -36,6 +36,7 @@ from foundation.keys import Keys  # noqa: E402
 from foundation.zenoh_io import open_session  # noqa: E402
 from recording.channels import REGISTRY  # noqa: E402
 from recording.mcap_file import read_mcap  # noqa: E402
+from sbw.demo_cluster import recorder_priority  # noqa: E402
 from sbw.launcher import Ports, ProcessGroup, describe, observer_settings  # noqa: E402
 from sbw.observer import Observer  # noqa: E402
 
@@ -96,11 +97,13 @@ def main() -> int:
     parser.add_argument(
         "--recorder-rt-priority",
         type=int,
-        default=0,
-        help="the recorder's SCHED_FIFO priority (default 0: normal, as sbw demo --record starts it)",
+        default=None,
+        help="the recorder's SCHED_FIFO priority (default: 10 below --rt-priority, as sbw demo --record starts it)",
     )
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
+    if args.recorder_rt_priority is None:
+        args.recorder_rt_priority = recorder_priority(args.rt_priority)
     base = free_port_block(5)
     ports, vehicle = Ports(base, base + 4), f"rec{base}"
     group = ProcessGroup()

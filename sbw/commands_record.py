@@ -33,7 +33,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--rt-priority",
         type=int,
         default=0,
-        help="SCHED_FIFO priority (default 0: normal); if used, below every node's (the demo runs them at 50)",
+        help="SCHED_FIFO priority (default 0: normal); below every node's (sbw demo --record: 40, the nodes 50); "
+        "beside real-time nodes on a busy machine, a normal-priority recorder falls behind, and a crash loses its "
+        "backlog",
     )
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     p.set_defaults(handler=run_record)

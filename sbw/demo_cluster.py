@@ -32,6 +32,7 @@ if TYPE_CHECKING:
 ENGAGE_TIMEOUT_S = 30.0
 CONSOLE_MAX_DELAY_S = 0.3  # the console's delay slider ends here (or at the profiles' largest, if larger)
 RELAY_START_TIMEOUT_S = 30.0  # a relay's port listens once Python and numpy are loaded: seconds on a busy machine
+RECORDER_BELOW_NODES = 10  # SCHED_FIFO levels between the nodes and the recorder
 RECORDER_START_S = 60.0  # the recorder's own start-up (imports, session) on a loaded machine
 RECORDER_STOP_S = 60.0  # it writes what it has queued (a backlog on a loaded machine), then the footer
 
@@ -219,14 +220,25 @@ def run_config(args: argparse.Namespace) -> dict[str, str]:
 
 
 def recorder_command(args: argparse.Namespace) -> list[str]:
-    """``sbw record`` for ``--record``: the run's configuration as metadata, at normal priority.
+    """``sbw record`` for ``--record``: the run's configuration as metadata, real-time just below the nodes.
 
-    Below every node (they run SCHED_FIFO): a recorder must never delay a
+    Below every node (``recorder_priority``): a recorder must never delay a
     node's publications (measured before the hand-wheel ran real-time: its
-    commands were dropped under load).
+    commands were dropped under load). Above the machine's normal processes:
+    what a recorder has received and not yet written is lost if it dies, and
+    at normal priority a loaded machine starved it (measured: 3.3-6.8 s
+    behind on a quiet 2-core machine with slower nodes, 4 s here beside two
+    other busy processes; at SCHED_FIFO 40 0.31-0.41 s, its flush period).
     """
     meta = [item for key, value in run_config(args).items() for item in ("--meta", f"{key}={value}")]
-    return ["record", "-o", str(args.record), "--vehicle", args.vehicle, *meta]
+    priority = ["--rt-priority", str(recorder_priority(args.rt_priority))]
+    return ["record", "-o", str(args.record), "--vehicle", args.vehicle, *priority, *meta]
+
+
+def recorder_priority(node_priority: int) -> int:
+    """The recorder's SCHED_FIFO priority beside nodes at ``node_priority``: 10 below, at least 1; 0 (normal)
+    beside nodes at normal priority or at 1."""
+    return max(node_priority - RECORDER_BELOW_NODES, 1) if node_priority > 1 else 0
 
 
 def _wait_for_recording(path: Path, child: Any) -> None:

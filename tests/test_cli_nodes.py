@@ -32,6 +32,18 @@ def test_the_cli_offers_exactly_the_estimator_models() -> None:
     assert command[command.index("--estimator") + 1] == "disturbance"
 
 
+def test_the_demos_recorder_runs_real_time_below_every_node(tmp_path) -> None:
+    from sbw.demo_cluster import recorder_command, recorder_priority
+
+    parser = build_parser()
+    for nodes, recorder in ((50, 40), (5, 1), (2, 1), (1, 0), (0, 0)):
+        assert recorder_priority(nodes) == recorder
+        demo = parser.parse_args(["demo", "--rt-priority", str(nodes), "--record", str(tmp_path / "run.mcap")])
+        command = recorder_command(demo)
+        assert command[command.index("--rt-priority") + 1] == str(recorder)
+        assert recorder < nodes or nodes == 0
+
+
 @pytest.mark.parametrize("label", list(LAW_CHOICES))
 def test_every_console_law_choice_resolves_to_valid_params(label: str) -> None:
     controller, preset = LAW_CHOICES[label]

@@ -5,20 +5,19 @@ Two live runs, each shared by the module (module-scoped fixtures):
 
 - ``recorded``: ``sbw demo --duration 20 --record run.mcap`` (its recorder, an
   ``sbw record`` child, starts before the nodes and sees them come up). Per
-  channel the messages equal the source's sequence span; a gap may only be
-  what a publisher dropped on the recorder's link under CPU starvation (its
-  latest-value ``CongestionControl.DROP``): at most 10 messages in a row and
-  one in a thousand, reported (measured: 4 in a row once, 2 s into the run as
-  the controller came up; 1 once, mid-run; none in two other runs). A recorder
-  that falls behind by its queue loses thousands in a row. No witness
-  subscriber in this run: on this 2-core machine the nodes take 1.5 cores and
+  channel the messages equal the source's sequence span, with no gap. (Before
+  every session's real-time queue held 16 batches, ``foundation.zenoh_io``, a
+  publisher held off its core for ~3 ms dropped that stretch on the recorder's
+  link: 4-8 in a row, in about one run of two.) No witness
+  subscriber in this run: on a slower 2-core machine the nodes took 1.5 cores and
   the recorder 0.3-0.4, and a witness (0.14 more) tipped it over (measured:
   runs stretched to 97 s, the recorder's queue overflowed, 14 000-37 000
   messages in a row lost). Every channel has a JSON Schema and every message
   validates (the Foxglove ones also as foxglove-sdk's own types).
 - ``killed``: the same demo without ``--record``, watched by the test's own
   plain subscriber to ``sbw/<vehicle>/**`` (Zenoh's FIFO, read after the run),
-  and ``sbw record -o killed.mcap`` started once the loop runs and SIGKILLed 8 s
+  and ``sbw record -o killed.mcap`` (at the priority ``sbw demo --record`` gives
+  its recorder, SCHED_FIFO 10 below the nodes) started once the loop runs and SIGKILLed 8 s
   after its first flush: the file reads back without its footer, with at most
   about a second lost (what the witness received and the file lacks). A run of
   its own: two recorders beside the 1 kHz nodes starved each other on this
@@ -32,7 +31,6 @@ is within 15 % of the recorded one.
 from __future__ import annotations
 
 import contextlib
-import itertools
 import json
 import math
 import os
@@ -52,15 +50,16 @@ from foundation.keys import Keys
 from foundation.zenoh_io import open_session
 from recording.channels import REGISTRY
 from recording.mcap_file import McapContents, read_mcap
+from sbw.demo_cluster import recorder_priority
 from sbw.launcher import Ports, observer_settings
 from tests.conftest import REPO, child_env, find_free_ports
 from tests.recording_checks import invalid_messages
 
 DURATION_S = 20.0
+DEMO_RT_PRIORITY = 50  # sbw demo's default for the nodes
 KILL_AFTER_S = 8.0  # after the loop closed
 FLUSH_PERIOD_S = 0.5
 MAX_LOSS_S = 1.0  # "at most about one second lost" after a SIGKILL
-MAX_DROPPED_IN_A_ROW = 10  # 10 ms at 1 kHz: what a publisher drops; a recorder behind by its queue loses thousands
 KILOHERTZ_KEYS = ("wheel/state", "controller/torque", "handwheel/command")
 
 pytestmark = [pytest.mark.zenoh, pytest.mark.slow]
@@ -170,7 +169,8 @@ def killed(tmp_path_factory) -> KilledRecording:
     killed_at: list[tuple[int, int]] = []  # wall clock, monotonic
 
     def record_then_kill(live: LiveRun) -> None:  # once the loop runs: the nodes start unhurried
-        args = ["record", "-o", str(path), "--flush-period", str(FLUSH_PERIOD_S), *live.common]
+        priority = ["--rt-priority", str(recorder_priority(DEMO_RT_PRIORITY))]  # as sbw demo --record starts it
+        args = ["record", "-o", str(path), "--flush-period", str(FLUSH_PERIOD_S), *priority, *live.common]
         recorder = spawn(args, folder, "rec")
         try:
             deadline = time.monotonic() + 60.0
@@ -212,11 +212,6 @@ def gaps(seqs: list[int]) -> set[int]:
     return set(range(seqs[0], seqs[-1] + 1)) - set(seqs)
 
 
-def runs(missing: set[int]) -> list[int]:
-    """The lengths of the runs of consecutive counters in ``missing``."""
-    return [next(n for n in itertools.count(1) if s + n not in missing) for s in missing if s - 1 not in missing]
-
-
 def test_a_20_s_loop_at_1_khz_is_recorded_with_no_message_lost_by_the_recorder(recorded):
     run = recorded.run
     assert run.complete, run.stopped_because
@@ -225,21 +220,12 @@ def test_a_20_s_loop_at_1_khz_is_recorded_with_no_message_lost_by_the_recorder(r
         f"\n{run.message_count} messages, {run.size_bytes / 1e6:.2f} MB over {run.time_span_s:.1f} s "
         f"({run.size_bytes / run.time_span_s / 1e3:.0f} kB/s)"
     )
-    source_drops = {}
     for topic, seqs in sorted(sequences(run).items()):
         missing = gaps(seqs)
         print(
             f"  {len(seqs):>7}  seq {seqs[0]}..{seqs[-1]}  {topic}" + (f"  ({len(missing)} missing)" if missing else "")
         )
-        longest = max(runs(missing), default=0)
-        assert longest <= MAX_DROPPED_IN_A_ROW, f"{topic}: {longest} messages lost in a row ({len(missing)} missing)"
-        if missing:
-            source_drops[topic] = sorted(missing)
-        assert len(seqs) + len(missing) == seqs[-1] - seqs[0] + 1
-    if source_drops:  # dropped by a publisher on the recorder's link (CongestionControl.DROP)
-        print(f"  missing, dropped at the source: { {t: s[:8] for t, s in source_drops.items()} }")
-    spans = {topic: seqs[-1] - seqs[0] + 1 for topic, seqs in sequences(run).items()}
-    assert sum(map(len, source_drops.values())) <= 1e-3 * sum(spans.values()), source_drops
+        assert not missing, f"{topic}: missing {sorted(missing)[:20]}"  # the count equals the sequence span
     counts = {topic: len(seqs) for topic, seqs in sequences(run).items()}
     for key in KILOHERTZ_KEYS:
         assert counts[f"{prefix}/{key}"] >= 0.95 * DURATION_S * 1000, key
@@ -287,13 +273,6 @@ def test_the_recording_says_what_produced_it(recorded, killed):
     assert killed.killed.metadata["sbw.run"]["recorded_by"] == "sbw record"
 
 
-@pytest.mark.xfail(
-    strict=False,
-    reason="open (issue 10): a recorder started beside the running real-time nodes at normal priority falls behind "
-    "on this 2-core machine and a SIGKILL loses its backlog (3.3-6.8 s on a quiet machine, 8-9 s under load); at "
-    "SCHED_FIFO 40 it lost 0.31-0.45 s, but then one of two recorders dropped 1-2 of ~60 000 messages "
-    "another subscriber received in 4 of 5 runs (measured by hand; the lossless recording comes first)",
-)
 def test_a_sigkilled_recorder_leaves_a_file_that_reads_back_with_at_most_about_a_second_lost(killed):
     file = killed.killed
     assert file.truncated and file.stopped_because
