@@ -42,7 +42,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controller_node.prediction import map_position, map_slope, map_value, predict_state
+from controller_node.prediction import (
+    map_coordinate,
+    map_interpolate,
+    map_position_at,
+    map_slope_at,
+    map_value,
+    predict_state,
+)
 from foundation.jit import njit
 
 TH, V, D0, RATE, B = 0, 1, 2, 3, 4  # indices into z; the map's weights follow
@@ -219,25 +226,27 @@ def propagate_kernel(
     # covariance: F = I + E, E nonzero in the rows of th, th', d0 and the columns ``cols`` only:
     # F P F' = P + E P + (E P)' + E P E'
     mean_torque = (torque_before * switch_s + torque_after * (h - switch_s)) / h
-    index, frac = map_position(v0, scale, spacing, n - W)
-    net = mean_torque - damping * v0 - d0 - map_value(v0, weights, scale, spacing)
-    slope = map_slope(v0, weights, scale, spacing)
+    s0 = map_coordinate(v0, scale, spacing, n - W)  # one asinh for the three look-ups at th'_0
+    index, frac = map_position_at(s0, n - W)
+    net = mean_torque - damping * v0 - d0 - map_interpolate(weights, index, frac)
+    slope = map_slope_at(s0, v0, weights, scale, spacing)
     z[TH], z[V], z[D0] = th, v, d0 + h * rate
-    cols = np.array((V, D0, B, RATE, W + index, W + index + 1))
-    e = np.zeros((3, 6))
+    cols = (V, D0, B, RATE, W + index, W + index + 1)
+    work = np.zeros((3, 6 + n + 3))  # one allocation: E, E P and E P E' are views of it
+    e = work[:, :6]
     e[1, 0], e[1, 1], e[1, 2] = -h * b * (damping + slope), -h * b, h * net
     e[1, 4], e[1, 5] = -h * b * (1.0 - frac), -h * b * frac
     e[0, 0] = h  # th: h th', and h/2 times the th' row's other terms
     for c in range(1, 6):
         e[0, c] = 0.5 * h * e[1, c]
     e[2, 3] = h  # d0: h d0'
-    ep = np.zeros((3, n))  # (E P)[:3]; element loops, not row operations: no temporary arrays
+    ep = work[:, 6 : 6 + n]  # (E P)[:3]; element loops, not row operations: no temporary arrays
     for r in range(3):
         for c in range(6):
             if e[r, c] != 0.0:
                 for j in range(n):
                     ep[r, j] += e[r, c] * cov[cols[c], j]
-    epe = np.zeros((3, 3))  # E P E'
+    epe = work[:, 6 + n :]  # E P E'
     for r in range(3):
         for q in range(3):
             for c in range(6):
@@ -261,14 +270,19 @@ def propagate_kernel(
 
 @njit
 def correct_angle_kernel(z: np.ndarray, cov: np.ndarray, angle: float, angle_var: float) -> None:
-    """The EKF update with the encoder angle: K = P H' / (H P H' + R), P = P - K H P."""
-    gain = cov[:, TH] / (cov[TH, TH] + angle_var)
-    z += gain * (angle - z[TH])
+    """The EKF update with the encoder angle: K = P H' / (H P H' + R), P = P - K H P.
+
+    In place, element by element, with one temporary array (the row of th, H P): row i of P takes K_i =
+    P[i, th] / S, computed before the row changes (14 temporaries before: vector expressions)."""
+    s = cov[TH, TH] + angle_var
+    innovation = angle - z[TH]
     row = cov[TH].copy()
     n = len(z)
-    for i in range(n):  # in place, element by element (np.outer would allocate the n x n product)
+    for i in range(n):
+        gain = cov[i, TH] / s
+        z[i] += gain * innovation
         for j in range(n):
-            cov[i, j] -= gain[i] * row[j]
+            cov[i, j] -= gain * row[j]
 
 
 @njit
@@ -280,14 +294,15 @@ def correct_state_kernel(
     s11 = cov[V, V] + velocity_var
     s01 = cov[TH, V]
     det = s00 * s11 - s01 * s01
-    gain_angle = (cov[:, TH] * s11 - cov[:, V] * s01) / det  # K = P H' S^-1, by column
-    gain_velocity = (cov[:, V] * s00 - cov[:, TH] * s01) / det
-    z += gain_angle * (angle - z[TH]) + gain_velocity * (velocity - z[V])
-    row_angle, row_velocity = cov[TH].copy(), cov[V].copy()
+    innovation_angle, innovation_velocity = angle - z[TH], velocity - z[V]
+    row_angle, row_velocity = cov[TH].copy(), cov[V].copy()  # H P
     n = len(z)
-    for i in range(n):  # P = P - K H P, in place, element by element
+    for i in range(n):  # P = P - K H P, in place, element by element (no temporary for K or the product)
+        gain_angle = (cov[i, TH] * s11 - cov[i, V] * s01) / det  # K = P H' S^-1, row i (before it changes)
+        gain_velocity = (cov[i, V] * s00 - cov[i, TH] * s01) / det
+        z[i] += gain_angle * innovation_angle + gain_velocity * innovation_velocity
         for j in range(n):
-            cov[i, j] -= gain_angle[i] * row_angle[j] + gain_velocity[i] * row_velocity[j]
+            cov[i, j] -= gain_angle * row_angle[j] + gain_velocity * row_velocity[j]
 
 
 @njit

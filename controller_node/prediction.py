@@ -37,9 +37,14 @@ _SMALL = 1e-9
 
 
 @njit
-def map_position(velocity: float, scale: float, spacing: float, knots: int) -> tuple[int, float]:
-    """The knot index i and fraction w in [0, 1] of th' on the map's grid: f = (1 - w) W[i] + w W[i+1]."""
-    s = math.asinh(velocity / scale) / spacing + 0.5 * (knots - 1)
+def map_coordinate(velocity: float, scale: float, spacing: float, knots: int) -> float:
+    """th' on the map's grid: s = asinh(th' / v_s) / du + (N - 1) / 2 (knot i at s = i)."""
+    return math.asinh(velocity / scale) / spacing + 0.5 * (knots - 1)
+
+
+@njit
+def map_position_at(s: float, knots: int) -> tuple[int, float]:
+    """The knot index i and fraction w in [0, 1] at grid coordinate s: f = (1 - w) W[i] + w W[i+1]."""
     if s <= 0.0:
         return 0, 0.0
     if s >= knots - 1:
@@ -49,21 +54,37 @@ def map_position(velocity: float, scale: float, spacing: float, knots: int) -> t
 
 
 @njit
+def map_position(velocity: float, scale: float, spacing: float, knots: int) -> tuple[int, float]:
+    """The knot index i and fraction w in [0, 1] of th' on the map's grid: f = (1 - w) W[i] + w W[i+1]."""
+    return map_position_at(map_coordinate(velocity, scale, spacing, knots), knots)
+
+
+@njit
+def map_interpolate(weights: np.ndarray, i: int, w: float) -> float:
+    """f = (1 - w) W[i] + w W[i+1], as W[i] + w (W[i+1] - W[i])."""
+    return weights[i] + w * (weights[i + 1] - weights[i])
+
+
+@njit
 def map_value(velocity: float, weights: np.ndarray, scale: float, spacing: float) -> float:
     """f(th') of eq. (P1): linear interpolation of the weights at th'."""
     i, w = map_position(velocity, scale, spacing, len(weights))
-    return weights[i] + w * (weights[i + 1] - weights[i])
+    return map_interpolate(weights, i, w)
+
+
+@njit
+def map_slope_at(s: float, velocity: float, weights: np.ndarray, scale: float, spacing: float) -> float:
+    """df/dth' of eq. (P1) at th' = ``velocity``, whose grid coordinate is s (0 beyond the end knots)."""
+    if s <= 0.0 or s >= len(weights) - 1:
+        return 0.0
+    i = int(s)
+    return (weights[i + 1] - weights[i]) / (spacing * math.hypot(velocity, scale))
 
 
 @njit
 def map_slope(velocity: float, weights: np.ndarray, scale: float, spacing: float) -> float:
     """df/dth' of eq. (P1) (0 beyond the end knots)."""
-    knots = len(weights)
-    s = math.asinh(velocity / scale) / spacing + 0.5 * (knots - 1)
-    if s <= 0.0 or s >= knots - 1:
-        return 0.0
-    i = int(s)
-    return (weights[i + 1] - weights[i]) / (spacing * math.hypot(velocity, scale))
+    return map_slope_at(map_coordinate(velocity, scale, spacing, len(weights)), velocity, weights, scale, spacing)
 
 
 @njit
