@@ -33,11 +33,20 @@ What it measures, side by side in one run (timings are the best of ``--repeats``
   (p) today's loop: the same ``simulate`` with ``engine="python"`` (the Python
       tick over the same kernels, filterpy for an estimator) over the window of
       (c); (a) must agree with it within 1e-6 relative on RMS error and torque.
-  (s) sweep throughput: ``--sweep-cases`` scenarios (every registered law x
-      command delays 0, 5, 10, 20 ms, ``--sweep-duration`` s each) through
-      ``sim.pool.map_ordered`` on ``--workers`` processes (default every core),
-      pool start included; scenario-seconds simulated per wall second, against
-      (c) run one scenario at a time (its simulated seconds per wall second).
+  (s) sweep throughput: every registered law x command delays 0, 1, ..., 20 ms
+      (``--sweep-max-delay-ms``; 6 laws x 21 delays = 126 distinct scenarios,
+      the size of the dense part of an ``sbw sweep``; 40 before, a few of them
+      repeated, where the pool start was a third of the wall time), each
+      ``--sweep-duration`` s, through ``sim.pool.map_ordered`` on ``--workers``
+      processes (default every core), pool start included; scenario-seconds
+      *simulated* per wall second: a run that diverges stops there and counts
+      the seconds it ran, not the ones asked for (the requested seconds are
+      printed beside). Against (c) run one scenario at a time (its simulated
+      seconds per wall second). Where the wall time goes, measured beside it:
+      the pool start alone (the same pool over one no-op item a worker), the
+      same sweep in one process (no pool: the sum of the runs), and (l) each
+      law's ticks per CPU second in the compiled loop (``--duration`` s at
+      5 ms; thread CPU time, so the other users of a shared machine count less).
   (j) JIT: ``python -m sbw.warm`` in a subprocess on an empty cache directory
       (compiles every kernel) and again on that directory (loads them).
   Agreement: (a) over the window of (b) must match (b) on RMS tracking error
@@ -73,6 +82,9 @@ import sys
 import time
 from pathlib import Path
 from typing import Any
+
+# this tree's modules, not those of the editable install the venv may point at (another worktree)
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import control
 import numpy as np
@@ -235,31 +247,62 @@ def run_control(duration_s: float, rtol: float, atol: float) -> tuple[TrackingMe
     return metrics, m, wall, diverged, rhs_evaluations[0]
 
 
-SWEEP_DELAYS_S = (0.0, 0.005, 0.01, 0.02)
-
-
-def sweep_case(case: tuple[str, float, float]) -> tuple[float, float]:
-    """One sweep scenario (law, command delay, duration): its (RMS error, RMS torque)."""
+def sweep_case(case: tuple[str, float, float]) -> tuple[float, float, float]:
+    """One sweep scenario (law, command delay, duration): its (RMS error, RMS torque, simulated s)."""
     law, delay, duration = case
     from controller_node.registry import make_controller
     from foundation.delay import ConstantDelay
 
     loop = ClosedLoop(SbwPlant(), make_controller(law), Sine(1.0, 1.0), command_delay=ConstantDelay(delay))
-    m = simulate(loop, SimConfig(duration, CONTROLLER_PERIOD_S, PLANT_SUBSTEPS)).metrics()
-    return m.rms_error_deg, m.rms_torque_nm
+    result = simulate(loop, SimConfig(duration, CONTROLLER_PERIOD_S, PLANT_SUBSTEPS))
+    m = result.metrics()
+    return m.rms_error_deg, m.rms_torque_nm, len(result.time) * CONTROLLER_PERIOD_S
 
 
-def run_sweep(cases: int, duration_s: float, workers: int) -> tuple[float, float]:
-    """(wall s, scenario-seconds) of ``cases`` scenarios over ``workers`` processes, pool start included."""
+def sweep_grid(max_delay_ms: int, duration_s: float) -> list[tuple[str, float, float]]:
+    """Every registered law x command delays 0, 1, ..., ``max_delay_ms`` ms."""
     from controller_node.registry import controller_names
+
+    return [(law, d / 1000, duration_s) for law in controller_names() for d in range(max_delay_ms + 1)]
+
+
+def run_sweep(grid: list[tuple[str, float, float]], workers: int) -> tuple[float, float, list[tuple]]:
+    """(wall s, scenario-seconds simulated, rows) of ``grid`` over ``workers`` processes, pool start included."""
     from sim.closed_loop import warm_compiled as warm
     from sim.pool import map_ordered
 
-    grid = [(law, d, duration_s) for law in controller_names() for d in SWEEP_DELAYS_S]
-    chosen = [grid[i % len(grid)] for i in range(cases)]
     start = time.perf_counter()
-    map_ordered(sweep_case, chosen, workers, initializer=warm)
-    return time.perf_counter() - start, cases * duration_s
+    rows = map_ordered(sweep_case, grid, workers, initializer=warm)
+    return time.perf_counter() - start, sum(row[2] for row in rows), rows
+
+
+def _no_op(item: int) -> int:
+    return item
+
+
+def run_pool_start(workers: int) -> float:
+    """Wall s of the sweep's pool over one no-op item a worker: start, kernel load (the initializer), stop."""
+    from sim.closed_loop import warm_compiled as warm
+    from sim.pool import map_ordered
+
+    start = time.perf_counter()
+    map_ordered(_no_op, list(range(workers)), workers, initializer=warm)
+    return time.perf_counter() - start
+
+
+def run_law_speeds(duration_s: float, repeats: int) -> dict[str, float]:
+    """(l): each registered law's compiled-loop ticks per thread-CPU second, ``duration_s`` at 5 ms, best run."""
+    from controller_node.registry import controller_names
+
+    speeds = {}
+    for law in controller_names():
+        best = math.inf
+        for _ in range(repeats):
+            start = time.thread_time()
+            _, _, simulated = sweep_case((law, 0.005, duration_s))
+            best = min(best, time.thread_time() - start)
+        speeds[law] = simulated / CONTROLLER_PERIOD_S / best
+    return speeds
 
 
 def run_jit_times() -> dict[str, Any]:
@@ -317,11 +360,24 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
     from sim.pool import default_workers
 
     workers = args.workers or default_workers()
-    sweeps = []
+    grid = sweep_grid(args.sweep_max_delay_ms, args.sweep_duration)
+    sweeps, in_process, pool_starts = [], [], []
     for i in range(n):
-        log(f"[{i + 1}/{n}] sweep: {args.sweep_cases} scenarios x {args.sweep_duration:g} s on {workers} worker(s)")
-        sweeps.append(run_sweep(args.sweep_cases, args.sweep_duration, workers))
-    sweep_wall, sweep_seconds = min(sweeps)
+        log(f"[{i + 1}/{n}] sweep: {len(grid)} scenarios x {args.sweep_duration:g} s on {workers} worker(s)")
+        sweeps.append(run_sweep(grid, workers))
+        log(f"[{i + 1}/{n}] the same sweep in this process (no pool)")
+        in_process.append(run_sweep(grid, 1))
+        log(f"[{i + 1}/{n}] pool start: {workers} worker(s), one no-op item each")
+        pool_starts.append(run_pool_start(workers))
+    sweep_wall, sweep_seconds, sweep_rows = min(sweeps, key=lambda r: r[0])
+
+    def exact(rows: list[tuple]) -> list[tuple[str, ...]]:  # NaN equals NaN here
+        return [tuple(repr(v) for v in row) for row in rows]
+
+    if any(exact(rows) != exact(sweep_rows) for _, _, rows in sweeps + in_process):
+        raise SystemExit("the sweep's rows differ between runs or between 1 and N workers")
+    log(f"(l) each law's ticks per CPU second, {args.duration:g} s at 5 ms")
+    law_speeds = run_law_speeds(args.duration, n)
     jit: dict[str, Any] = {"skipped": args.skip_jit}
     if not args.skip_jit:
         log("JIT: python -m sbw.warm on an empty cache (compiles every kernel), then again (loads them)")
@@ -371,15 +427,24 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
     }
     out["ratio_today"] = out["ours_control_window"]["steps_per_s"] / out["today"]["steps_per_s"]
     control_throughput = args.control_duration / ctl[2]  # scenario-seconds per wall second, one at a time
+    one_wall = min(w for w, _, _ in in_process)
     out["sweep"] = {
-        "scenarios": args.sweep_cases,
+        "grid": f"every registered law x command delays 0..{args.sweep_max_delay_ms} ms by 1 ms",
+        "scenarios": len(grid),
         "scenario_duration_s": args.sweep_duration,
+        "requested_scenario_s": len(grid) * args.sweep_duration,
+        "simulated_scenario_s": sweep_seconds,
         "workers": workers,
         "wall_s": sweep_wall,
-        "wall_s_all": [w for w, _ in sweeps],
+        "wall_s_all": [w for w, _, _ in sweeps],
         "scenario_s_per_wall_s": sweep_seconds / sweep_wall,
         "python_control_scenario_s_per_wall_s": control_throughput,
         "ratio": sweep_seconds / sweep_wall / control_throughput,
+        "rows_identical_1_and_n_workers": True,  # checked above (exits otherwise)
+        "in_process_wall_s": one_wall,
+        "in_process_ratio": sweep_seconds / one_wall / control_throughput,
+        "pool_start_s": min(pool_starts),
+        "law_ticks_per_cpu_s": law_speeds,
     }
     out["jit"] = jit
     out["scipy"]["rhs_evaluations_per_tick"] = ref[4] / ref[1]
@@ -511,10 +576,17 @@ def text(r: dict[str, Any]) -> str:
         f"{at['rms_error_rel_diff']:.2e}, RMS torque by {at['rms_torque_rel_diff']:.2e} (relative; tolerance "
         f"{at['tolerance']:g}): {yes[t['agrees_with_todays_loop_within_1e-6']]}; (a) is {r['ratio_today']:.0f}x (p)",
         f"stretch (a)/(c) >= {STRETCH_RATIO:g}x: {yes[r['stretch_200x_met']]} (not required)",
-        f"sweep: {sw['scenarios']} scenarios x {sw['scenario_duration_s']:g} s on {sw['workers']} worker(s) in "
-        f"{sw['wall_s']:.3f} s wall (pool start included): {sw['scenario_s_per_wall_s']:.0f} scenario-s per wall s; "
-        f"python-control one at a time {sw['python_control_scenario_s_per_wall_s']:.2f}: {sw['ratio']:.0f}x; "
+        f"sweep ({sw['grid']}): {sw['scenarios']} scenarios x {sw['scenario_duration_s']:g} s "
+        f"({sw['simulated_scenario_s']:.0f} of the {sw['requested_scenario_s']:.0f} scenario-s asked for simulated: "
+        f"a run that diverges stops there) on {sw['workers']} worker(s) in {sw['wall_s']:.3f} s wall (pool start "
+        f"included): {sw['scenario_s_per_wall_s']:.0f} scenario-s per wall s; python-control one at a time "
+        f"{sw['python_control_scenario_s_per_wall_s']:.2f}: {sw['ratio']:.0f}x; "
         f"target >= {MIN_SWEEP_RATIO:g}x: {yes[t['sweep_at_least_500x_python_control']]}",
+        f"  where it goes: pool start alone {sw['pool_start_s']:.3f} s; the same sweep in one process, no pool, "
+        f"{sw['in_process_wall_s']:.3f} s ({sw['in_process_ratio']:.0f}x); rows identical for 1 and "
+        f"{sw['workers']} worker(s): yes",
+        "  (l) compiled-loop ticks per CPU second, by law (5 ms delay): "
+        + ", ".join(f"{law} {speed / 1e3:.0f} k" for law, speed in sw["law_ticks_per_cpu_s"].items()),
     ]
     if j["skipped"]:
         lines.append("JIT compile/load: skipped (--skip-jit)")
@@ -561,7 +633,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--skip-cli", action="store_true", help="do not time the sbw sim thesis-ch2 subprocess")
     parser.add_argument("--skip-jit", action="store_true", help="do not time the cold compile and warm load")
     parser.add_argument("--workers", type=int, default=None, help="sweep processes (default: every core)")
-    parser.add_argument("--sweep-cases", type=int, default=40, help="scenarios of the sweep (default 40)")
+    parser.add_argument(
+        "--sweep-max-delay-ms",
+        type=int,
+        default=20,
+        help="the sweep's largest command delay, ms (every law x 0, 1, ..., this; default 20)",
+    )
     parser.add_argument(
         "--sweep-duration", type=float, default=20.0, help="simulated seconds of each sweep scenario (default 20)"
     )
@@ -569,6 +646,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.repeats < 1:
         parser.error("--repeats must be >= 1")
+    if args.sweep_max_delay_ms < 0:
+        parser.error("--sweep-max-delay-ms must be >= 0")
     if min(args.duration, args.scipy_duration, args.control_duration) < 2 * CONTROLLER_PERIOD_S:
         parser.error(f"durations must cover at least two controller periods ({2 * CONTROLLER_PERIOD_S:g} s)")
     if args.control_rtol <= 0.0 or args.control_atol <= 0.0:
