@@ -104,12 +104,37 @@ def torque_step_means(breaks: np.ndarray, torques: np.ndarray, edges: np.ndarray
 
     ``torques[i]`` acts from ``breaks[i]`` (non-decreasing, ``breaks[0] = 0``) until the next break; the last
     one acts to the end. Exact for the zero-order-held schedule (the cumulative integral is piecewise linear).
+
+    The cumulative integral, sampled at ``edges`` by linear interpolation between the breaks, in one pass with
+    no temporary array: the very operations of ``np.cumsum`` and ``np.interp`` (numpy's and numba's), so the
+    same bits as the vector form it replaced (13 temporaries a sample).
     """
-    knots = np.append(breaks, max(edges[-1], breaks[-1]) + 1.0)
-    cumulative = np.zeros(len(knots))
-    cumulative[1:] = np.cumsum(torques * (knots[1:] - knots[:-1]))
-    integral = np.interp(edges, knots, cumulative)
-    return (integral[1:] - integral[:-1]) / (edges[1:] - edges[:-1])
+    last = len(breaks)  # the knots: the breaks, then one beyond both the last edge and the last break
+    end = max(edges[-1], breaks[-1]) + 1.0
+    means = np.empty(len(edges) - 1)
+    j, knot, next_knot = 0, breaks[0], breaks[1] if last > 1 else end
+    cumulative, next_cumulative = 0.0, torques[0] * (next_knot - breaks[0])
+    previous = 0.0
+    for k in range(len(edges)):
+        x = edges[k]
+        while next_knot <= x:  # the last knot at or before x (x < end)
+            j += 1
+            knot, cumulative = next_knot, next_cumulative
+            next_knot = breaks[j + 1] if j + 1 < last else end
+            next_cumulative = cumulative + torques[j] * (next_knot - knot)
+        if knot == x:
+            value = cumulative
+        else:
+            slope = (next_cumulative - cumulative) / (next_knot - knot)
+            value = slope * (x - knot) + cumulative
+            if math.isnan(value):  # np.interp's other direction
+                value = slope * (x - next_knot) + next_cumulative
+                if math.isnan(value) and cumulative == next_cumulative:
+                    value = cumulative
+        if k > 0:
+            means[k - 1] = (value - previous) / (x - edges[k - 1])
+        previous = value
+    return means
 
 
 @njit
