@@ -25,15 +25,30 @@ HEAD, COUNT = 0, 1  # slots of ``bounds``
 
 @njit
 def window_add(values: np.ndarray, bounds: np.ndarray, delay_s: float) -> None:
-    """Append ``delay_s``; when full, the oldest value leaves (from the ring and from the sorted row)."""
+    """Append ``delay_s``; when full, the oldest value leaves (from the ring and from the sorted row).
+
+    When full, the sorted row moves only between the leaving value's place and the new one's (nothing moves
+    under a constant delay); the row is the same sorted multiset as removing, then inserting, would leave.
+    """
     size = values.shape[1]
     head, count = bounds[HEAD], bounds[COUNT]
     ranked = values[RANKED]
     if count == size:
-        i = np.searchsorted(ranked[:count], values[ORDER, head])  # the leftmost equal value (bisect_left)
-        for j in range(i, count - 1):
-            ranked[j] = ranked[j + 1]
-        head, count = (head + 1) % size, count - 1
+        oldest = values[ORDER, head]
+        i = np.searchsorted(ranked[:count], oldest)  # a copy of the leaving value (the leftmost)
+        if delay_s >= oldest:  # the values after it, up to the new one's place, move down one
+            end = np.searchsorted(ranked[:count], delay_s, side="right")  # after equal values (insort)
+            for j in range(i, end - 1):
+                ranked[j] = ranked[j + 1]
+            ranked[end - 1] = delay_s
+        else:  # the values from the new one's place up to it move up one
+            start = np.searchsorted(ranked[:count], delay_s, side="right")
+            for j in range(i, start, -1):
+                ranked[j] = ranked[j - 1]
+            ranked[start] = delay_s
+        values[ORDER, head] = delay_s  # the ring: the new value takes the oldest's slot
+        bounds[HEAD] = (head + 1) % size
+        return
     values[ORDER, (head + count) % size] = delay_s
     i = np.searchsorted(ranked[:count], delay_s, side="right")  # after equal values (insort)
     for j in range(count, i, -1):
