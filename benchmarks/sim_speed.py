@@ -67,8 +67,9 @@ the target uses python-control, the whole-loop simulation a user of those tools
 would write; the per-tick solve_ivp ratio (a)/(b) is printed beside it. Exit
 status 0 when every target is met and the runs agree, 1 otherwise.
 
-Run: ``cd /work/main && PYTHONPATH=. python benchmarks/sim_speed.py [--json]``
-(python-control is the optional dependency group ``bench``).
+Run: ``python benchmarks/sim_speed.py [--json]`` from any directory (it imports the
+modules of the tree it lives in, ahead of an editable install of another
+worktree; python-control is the optional dependency group ``bench``).
 """
 
 from __future__ import annotations
