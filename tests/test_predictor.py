@@ -89,6 +89,23 @@ def test_torque_step_means_are_exact_for_a_zero_order_held_schedule():
         assert means == approx(expected, abs=2e-4)
 
 
+def test_torque_step_means_equal_the_cumulative_integral_interpolated():
+    """Bit for bit the vector form (np.cumsum, np.interp): breaks repeated at 0 and mid-way, edges on breaks."""
+    rng = np.random.default_rng(8)
+    step = 0.004
+    for pending in (0, 1, 3, 12):
+        breaks = np.concatenate(([0.0, 0.0], np.sort(np.round(rng.uniform(0.0, 0.03, pending), 3)), [0.008]))
+        breaks = np.sort(breaks)
+        torques = rng.normal(size=len(breaks))
+        for steps in (1, 2, 5, 9):
+            edges = step * np.arange(steps + 1, dtype=float)
+            knots = np.append(breaks, max(edges[-1], breaks[-1]) + 1.0)
+            cumulative = np.concatenate(([0.0], np.cumsum(torques * np.diff(knots))))
+            integral = np.interp(edges, knots, cumulative)
+            expected = (integral[1:] - integral[:-1]) / (edges[1:] - edges[:-1])
+            assert torque_step_means(breaks, torques, edges).tolist() == expected.tolist()
+
+
 def test_reference_preview_is_the_second_order_hold():
     assert preview_reference(1.0, 2.0, 3.0, 0.5) == approx((1.0 + 1.0 + 0.375, 2.0 + 1.5, 3.0))
     # for sin(t) the remainder is at most H^3 / 6
@@ -291,6 +308,18 @@ def test_delay_window_quantiles_over_the_newest_values():
     assert (window.quantile(0.0), window.quantile(1.0), window.newest) == (0.2, 0.9, 0.9)
     with pytest.raises(ValueError):
         DelayWindow(0)
+
+
+def test_full_delay_window_keeps_the_newest_values_sorted():
+    """Ties, a constant run and values leaving for larger and for smaller ones: the sorted row is the newest N."""
+    rng = np.random.default_rng(5)
+    delays = np.concatenate([np.round(rng.uniform(0.0, 0.02, 400), 3), np.full(60, 0.011), rng.uniform(0, 0.1, 200)])
+    window = DelayWindow(37)
+    for k, d in enumerate(delays):
+        window.add(float(d))
+        newest = sorted(float(x) for x in delays[max(0, k - 36) : k + 1])
+        assert list(window.values[1, : len(window)]) == newest
+        assert window.newest == float(d)
 
 
 def test_timeline_finds_answers_overwrites_repeats_and_compacts():
