@@ -36,7 +36,7 @@ What it measures, side by side in one run (timings are the best of ``--repeats``
   (s) sweep throughput: every registered law x command delays 0, 1, ..., 20 ms
       (``--sweep-max-delay-ms``; 6 laws x 21 delays = 126 distinct scenarios,
       the size of the dense part of an ``sbw sweep``; 40 before, a few of them
-      repeated, where the pool start was a third of the wall time), each
+      repeated: 0.48-0.57 s wall, of which the pool start 0.02-0.04 s), each
       ``--sweep-duration`` s, through ``sim.pool.map_ordered`` on ``--workers``
       processes (default every core), pool start included; scenario-seconds
       *simulated* per wall second: a run that diverges stops there and counts
