@@ -37,9 +37,14 @@ _SMALL = 1e-9
 
 
 @njit
-def map_position(velocity: float, scale: float, spacing: float, knots: int) -> tuple[int, float]:
-    """The knot index i and fraction w in [0, 1] of th' on the map's grid: f = (1 - w) W[i] + w W[i+1]."""
-    s = math.asinh(velocity / scale) / spacing + 0.5 * (knots - 1)
+def map_coordinate(velocity: float, scale: float, spacing: float, knots: int) -> float:
+    """th' on the map's grid: s = asinh(th' / v_s) / du + (N - 1) / 2 (knot i at s = i)."""
+    return math.asinh(velocity / scale) / spacing + 0.5 * (knots - 1)
+
+
+@njit
+def map_position_at(s: float, knots: int) -> tuple[int, float]:
+    """The knot index i and fraction w in [0, 1] at grid coordinate s: f = (1 - w) W[i] + w W[i+1]."""
     if s <= 0.0:
         return 0, 0.0
     if s >= knots - 1:
@@ -49,21 +54,37 @@ def map_position(velocity: float, scale: float, spacing: float, knots: int) -> t
 
 
 @njit
+def map_position(velocity: float, scale: float, spacing: float, knots: int) -> tuple[int, float]:
+    """The knot index i and fraction w in [0, 1] of th' on the map's grid: f = (1 - w) W[i] + w W[i+1]."""
+    return map_position_at(map_coordinate(velocity, scale, spacing, knots), knots)
+
+
+@njit
+def map_interpolate(weights: np.ndarray, i: int, w: float) -> float:
+    """f = (1 - w) W[i] + w W[i+1], as W[i] + w (W[i+1] - W[i])."""
+    return weights[i] + w * (weights[i + 1] - weights[i])
+
+
+@njit
 def map_value(velocity: float, weights: np.ndarray, scale: float, spacing: float) -> float:
     """f(th') of eq. (P1): linear interpolation of the weights at th'."""
     i, w = map_position(velocity, scale, spacing, len(weights))
-    return weights[i] + w * (weights[i + 1] - weights[i])
+    return map_interpolate(weights, i, w)
+
+
+@njit
+def map_slope_at(s: float, velocity: float, weights: np.ndarray, scale: float, spacing: float) -> float:
+    """df/dth' of eq. (P1) at th' = ``velocity``, whose grid coordinate is s (0 beyond the end knots)."""
+    if s <= 0.0 or s >= len(weights) - 1:
+        return 0.0
+    i = int(s)
+    return (weights[i + 1] - weights[i]) / (spacing * math.hypot(velocity, scale))
 
 
 @njit
 def map_slope(velocity: float, weights: np.ndarray, scale: float, spacing: float) -> float:
     """df/dth' of eq. (P1) (0 beyond the end knots)."""
-    knots = len(weights)
-    s = math.asinh(velocity / scale) / spacing + 0.5 * (knots - 1)
-    if s <= 0.0 or s >= knots - 1:
-        return 0.0
-    i = int(s)
-    return (weights[i + 1] - weights[i]) / (spacing * math.hypot(velocity, scale))
+    return map_slope_at(map_coordinate(velocity, scale, spacing, len(weights)), velocity, weights, scale, spacing)
 
 
 @njit
@@ -83,12 +104,37 @@ def torque_step_means(breaks: np.ndarray, torques: np.ndarray, edges: np.ndarray
 
     ``torques[i]`` acts from ``breaks[i]`` (non-decreasing, ``breaks[0] = 0``) until the next break; the last
     one acts to the end. Exact for the zero-order-held schedule (the cumulative integral is piecewise linear).
+
+    The cumulative integral, sampled at ``edges`` by linear interpolation between the breaks, in one pass with
+    no temporary array: the very operations of ``np.cumsum`` and ``np.interp`` (numpy's and numba's), so the
+    same bits as the vector form it replaced (13 temporaries a sample).
     """
-    knots = np.append(breaks, max(edges[-1], breaks[-1]) + 1.0)
-    cumulative = np.zeros(len(knots))
-    cumulative[1:] = np.cumsum(torques * (knots[1:] - knots[:-1]))
-    integral = np.interp(edges, knots, cumulative)
-    return (integral[1:] - integral[:-1]) / (edges[1:] - edges[:-1])
+    last = len(breaks)  # the knots: the breaks, then one beyond both the last edge and the last break
+    end = max(edges[-1], breaks[-1]) + 1.0
+    means = np.empty(len(edges) - 1)
+    j, knot, next_knot = 0, breaks[0], breaks[1] if last > 1 else end
+    cumulative, next_cumulative = 0.0, torques[0] * (next_knot - breaks[0])
+    previous = 0.0
+    for k in range(len(edges)):
+        x = edges[k]
+        while next_knot <= x:  # the last knot at or before x (x < end)
+            j += 1
+            knot, cumulative = next_knot, next_cumulative
+            next_knot = breaks[j + 1] if j + 1 < last else end
+            next_cumulative = cumulative + torques[j] * (next_knot - knot)
+        if knot == x:
+            value = cumulative
+        else:
+            slope = (next_cumulative - cumulative) / (next_knot - knot)
+            value = slope * (x - knot) + cumulative
+            if math.isnan(value):  # np.interp's other direction
+                value = slope * (x - next_knot) + next_cumulative
+                if math.isnan(value) and cumulative == next_cumulative:
+                    value = cumulative
+        if k > 0:
+            means[k - 1] = (value - previous) / (x - edges[k - 1])
+        previous = value
+    return means
 
 
 @njit
