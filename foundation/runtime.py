@@ -71,6 +71,14 @@ def request_realtime(node: str, priority: int) -> bool:
     why_not = hold_cpu_wakeup_latency(0)
     if why_not:
         print(f"[{node}] CPU wake-up latency not held: {why_not}", file=sys.stderr, flush=True)
+    return realtime_thread(node, priority)
+
+
+def realtime_thread(node: str, priority: int) -> bool:
+    """SCHED_FIFO ``priority`` (1-99) for the calling thread (and the threads it starts later) only.
+
+    Without permission or on another OS the thread keeps normal scheduling and says so on stderr.
+    """
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(min(priority, 99)))
     except (AttributeError, OSError) as exc:

@@ -10,6 +10,9 @@ much if the process dies). Receive times are ``time.monotonic_ns()`` turned
 into wall-clock time by one anchor taken at start (monotone, no NTP steps).
 Polling costs less CPU than a blocking receive per sample (measured: 8 % of a
 core against 14 % for the three 1 kHz streams) and stamps within ``idle_s``.
+With ``thread_priority`` the thread alone runs SCHED_FIFO: it keeps up on a
+loaded machine (what it has not written is what a crash loses), while
+Zenoh's receive threads, which only queue, keep normal scheduling.
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Protocol
 
+from foundation.runtime import realtime_thread
 from recording.channels import ChannelMap, Outgoing
 from recording.foxglove_schemas import LogLevel
 
@@ -62,6 +66,7 @@ class SamplePump:
         flush_period_s: float = 0.5,
         clock: Clock | None = None,
         idle_s: float = 0.002,
+        thread_priority: int = 0,
     ) -> None:
         if flush_period_s <= 0.0:
             raise ValueError(f"flush period must be positive, got {flush_period_s}")
@@ -69,6 +74,7 @@ class SamplePump:
         self.clock = clock or Clock()
         self.stats = PumpStats()
         self._idle_s = idle_s
+        self._thread_priority = thread_priority
         self._take: Take | None = None
         self._queue: deque[tuple[int, str, bytes | bool | tuple[LogLevel, str]]] = deque()
         self._stop = threading.Event()
@@ -102,6 +108,8 @@ class SamplePump:
     # -- the thread ------------------------------------------------------------------------------------------
 
     def _run(self) -> None:
+        if self._thread_priority > 0:
+            realtime_thread("sample-pump", self._thread_priority)
         next_flush = time.monotonic() + self.flush_period_s
         while not self._stop.is_set():
             if not self._drain():

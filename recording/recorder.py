@@ -40,6 +40,7 @@ TIME_NOTE = (
 class RecorderSettings:
     flush_period_s: float = 0.5  # at most about this much is lost if the recorder is killed
     frames: FrameSettings = field(default_factory=FrameSettings)
+    writer_priority: int = 0  # SCHED_FIFO priority of the writer thread (0: normal), see recording.pump
 
 
 class Recorder:
@@ -72,7 +73,9 @@ class Recorder:
         )
         self.sink.flush()  # a valid file (header and metadata) from the first moment
         self.mapper = ChannelMap(keys, CarFrames(self.settings.frames))
-        self.pump = SamplePump(self.mapper, self.sink, self.settings.flush_period_s, clock)
+        self.pump = SamplePump(
+            self.mapper, self.sink, self.settings.flush_period_s, clock, thread_priority=self.settings.writer_priority
+        )
         self.pump.log(LogLevel.INFO, f"recording {keys.everything} to {self.path}")
         self.tap = VehicleTap(session, keys, self.pump)
 

@@ -33,9 +33,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--rt-priority",
         type=int,
         default=0,
-        help="SCHED_FIFO priority (default 0: normal); below every node's (sbw demo --record: 40, the nodes 50); "
-        "beside real-time nodes on a busy machine, a normal-priority recorder falls behind, and a crash loses its "
-        "backlog",
+        help="SCHED_FIFO priority of the writer thread (default 0: normal; Zenoh's receive threads stay normal); "
+        "below every node's (sbw demo --record: 40, the nodes 50): beside real-time nodes on a busy machine a "
+        "normal-priority writer falls behind, and a crash loses its backlog",
     )
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     p.set_defaults(handler=run_record)
@@ -125,8 +125,9 @@ def run_record(args: argparse.Namespace) -> int:
     if not args.output.parent.is_dir():
         raise UsageError(f"{args.output.parent} is not a folder")
     keys = Keys(args.vehicle)
-    settings = RecorderSettings(args.flush_period, FrameSettings(rate_hz=args.frame_rate))
-    request_realtime("record", args.rt_priority)  # keep it below every node's, see --help
+    frames = FrameSettings(rate_hz=args.frame_rate)
+    settings = RecorderSettings(args.flush_period, frames=frames, writer_priority=args.rt_priority)
+    request_realtime("record", 0)  # no GC pauses; SCHED_FIFO for the writer thread only (settings), see --help
     summary = _participate(
         args,
         "record",

@@ -220,7 +220,7 @@ def run_config(args: argparse.Namespace) -> dict[str, str]:
 
 
 def recorder_command(args: argparse.Namespace) -> list[str]:
-    """``sbw record`` for ``--record``: the run's configuration as metadata, real-time just below the nodes.
+    """``sbw record`` for ``--record``: the run's configuration as metadata, its writer real-time below the nodes.
 
     Below every node (``recorder_priority``): a recorder must never delay a
     node's publications (measured before the hand-wheel ran real-time: its
@@ -228,7 +228,10 @@ def recorder_command(args: argparse.Namespace) -> list[str]:
     what a recorder has received and not yet written is lost if it dies, and
     at normal priority a loaded machine starved it (measured: 3.3-6.8 s
     behind on a quiet 2-core machine with slower nodes, 4 s here beside two
-    other busy processes; at SCHED_FIFO 40 0.31-0.41 s, its flush period).
+    other busy processes; with the writer at SCHED_FIFO 40, 0.26-0.41 s, about
+    its flush period). Only the writer thread: the whole recorder at FIFO 40
+    delayed the loop's p50 by 0.04-0.14 ms (4 runs), the writer alone by
+    0.07-0.09 ms (3), a normal one by 0.05 ms (2) (``benchmarks/recorder_load.py``).
     """
     meta = [item for key, value in run_config(args).items() for item in ("--meta", f"{key}={value}")]
     priority = ["--rt-priority", str(recorder_priority(args.rt_priority))]
