@@ -81,6 +81,11 @@ class SamplePump:
         self._thread = threading.Thread(target=self._run, name="sample-pump", daemon=True)
         self._thread.start()
 
+    @property
+    def thread_id(self) -> int | None:
+        """The writer thread's native id (its scheduling can be inspected with it)."""
+        return self._thread.native_id
+
     def attach(self, take: Take) -> None:
         """The source of samples the thread polls (one; it must not block)."""
         self._take = take

@@ -12,6 +12,7 @@ from __future__ import annotations
 import base64
 import json
 import math
+import os
 import time
 from pathlib import Path
 
@@ -220,6 +221,23 @@ def test_the_pump_writes_in_order_and_flushes_on_its_timer(tmp_path):
     # the timer flushed while messages were still coming (not only at close), more than once
     assert len([n for n in sink.flushed_at if n < 600]) >= 2, (sink.flushed_at, elapsed)
     assert pump.stats.received == 600 and pump.stats.write_errors == 0
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="SCHED_FIFO needs root (CI runs as root)")
+def test_a_real_time_pump_runs_only_its_own_thread_real_time(tmp_path):
+    sink = CountingSink(tmp_path / "pump.mcap")
+    pump = SamplePump(ChannelMap(KEYS, frames=None), sink, flush_period_s=0.1, thread_priority=7)
+    try:
+        pump.offer(KEYS.wheel_state, state(1))
+        deadline = time.monotonic() + 5.0
+        while pump.stats.written == 0 and time.monotonic() < deadline:  # the thread has run its start-up
+            time.sleep(0.01)
+        writer = pump.thread_id
+        assert os.sched_getscheduler(writer) == os.SCHED_FIFO and os.sched_getparam(writer).sched_priority == 7
+        assert os.sched_getscheduler(0) == os.SCHED_OTHER  # the caller's thread (Zenoh's, in a recorder) is not
+    finally:
+        pump.close()
+        sink.close()
 
 
 def write_flushed(path: Path, messages: int, every: int) -> list[int]:
