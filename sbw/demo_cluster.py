@@ -228,7 +228,7 @@ def recorder_command(args: argparse.Namespace) -> list[str]:
     what a recorder has received and not yet written is lost if it dies, and
     at normal priority a loaded machine starved it (measured: 3.3-6.8 s
     behind on a quiet 2-core machine with slower nodes, 4 s here beside two
-    other busy processes; with the writer at SCHED_FIFO 40, 0.26-0.41 s, about
+    other busy processes; with the writer at SCHED_FIFO 40, 0.41-0.43 s, about
     its flush period). Only the writer thread: the whole recorder at FIFO 40
     delayed the loop's p50 by 0.04-0.14 ms (4 runs), the writer alone by
     0.07-0.09 ms (3), a normal one by 0.05 ms (2) (``benchmarks/recorder_load.py``).

@@ -16,8 +16,8 @@ Two live runs, each shared by the module (module-scoped fixtures):
   validates (the Foxglove ones also as foxglove-sdk's own types).
 - ``killed``: the same demo without ``--record``, watched by the test's own
   plain subscriber to ``sbw/<vehicle>/**`` (Zenoh's FIFO, read after the run),
-  and ``sbw record -o killed.mcap`` (at the priority ``sbw demo --record`` gives
-  its recorder, SCHED_FIFO 10 below the nodes) started once the loop runs and SIGKILLed 8 s
+  and ``sbw record -o killed.mcap`` (its writer thread at SCHED_FIFO 10 below the
+  nodes, as ``sbw demo --record`` starts it) started once the loop runs and SIGKILLed 8 s
   after its first flush: the file reads back without its footer, with at most
   about a second lost (what the witness received and the file lacks). A run of
   its own: two recorders beside the 1 kHz nodes starved each other on this
