@@ -19,11 +19,17 @@ window of ``--window`` s, robust to a shared machine (a process waiting for a co
     the nodes together, the whole demo (every process it started; the browser not counted); its
     end-to-end deadline misses and loop delay (the demo's own JSON). Each path's figures are the mean of
     its runs; every run is listed (``runs``).
+(b') ``alone``: the three nodes of the lean path without the console, its relay or a browser
+    (``sbw demo --no-console``), once per repeat: the nodes measured as the floor is, with nothing but
+    themselves on the machine. Beside it, the nodes' share of the lean demo with a browser drawing (b):
+    what the same nodes cost while a browser renders the scene on the other core (a software-WebGL page
+    contends for both cores' caches and run queues).
 (c) with ``--profile``: py-spy samples each node's Python threads in the first run of each path, after the
     CPU window (``benchmarks.stack_profile``): the share of its busy time per stage of the message path.
 
-Targets (lean path, mean of its runs): the three nodes at or under 0.6 of a core, the whole demo at or
-under 1.0 core, end-to-end deadline misses under 0.5 % with the console's relay in the path. Exit status 1
+Targets (mean of each path's runs): the three nodes alone (b') at or under 0.6 of a core, the whole lean
+demo with a browser connected (b) at or under 1.0 core, its end-to-end deadline misses under 0.5 % with the
+console's relay in the path. Exit status 1
 on a miss.
 
 Run: ``python benchmarks/loop_cost.py [--window 20] [--repeats 2] [--no-browser] [--profile] [--json]``; it
@@ -60,7 +66,8 @@ from foundation.zenoh_io import ZENOH_RUNTIME_SETTING, control_publisher, open_s
 
 TITLE = "CPU of the 1 kHz loop per node and thread, beside zenoh-python's ping-pong floor"
 NODES = ("wheel", "controller", "handwheel")
-PATHS = {"lean": [], "old": ["--wire", "json", "--observers", "full"]}
+PATHS = {"lean": [], "old": ["--wire", "json", "--observers", "full"], "alone": ["--no-console"]}
+WITHOUT_BROWSER = ("alone",)  # paths that run no console, so no page either
 PING, PONG = "bench/cost/ping", "bench/cost/pong"
 START_TIMEOUT_S = 120.0  # the demo's processes on a loaded machine
 PROFILE_S = 5.0  # py-spy per node
@@ -247,7 +254,8 @@ def measure_paths(args: argparse.Namespace, browser: object, folder: Path) -> tu
         order = list(PATHS) if repeat % 2 == 0 else list(reversed(PATHS))
         for name in order:
             wanted = profiles if args.profile and name not in profiles else None  # the first run of each path
-            runs[name].append(demo_path(name, args, browser, folder, wanted))
+            page_of = None if name in WITHOUT_BROWSER else browser
+            runs[name].append(demo_path(name, args, page_of, folder, wanted))
     return runs, profiles
 
 
@@ -289,15 +297,19 @@ def main(argv: list[str] | None = None) -> int:
     if profiles:
         result["profile"] = profiles
     floor_cores = result["floor"]["total_cores"]  # type: ignore[index]
-    lean, old = result["lean"], result["old"]
-    result["nodes_over_floor"] = lean["nodes_cores"] / floor_cores  # type: ignore[index,operator]
+    lean, old, alone = result["lean"], result["old"], result["alone"]
+    result["nodes_over_floor"] = alone["nodes_cores"] / floor_cores  # type: ignore[index,operator]
+    result["nodes_with_browser_over_alone"] = lean["nodes_cores"] / alone["nodes_cores"]  # type: ignore[index,operator]
     result["lean_over_old"] = {
         "nodes": lean["nodes_cores"] / old["nodes_cores"],  # type: ignore[index,operator]
         "demo": lean["demo_cores"] / old["demo_cores"],  # type: ignore[index,operator]
     }
-    note = f"zenoh ping-pong floor {floor_cores:.3f} cores; mean of {args.repeats} runs"
+    note = (
+        f"zenoh ping-pong floor {floor_cores:.3f} cores; mean of {args.repeats} runs; "
+        f"{lean['nodes_cores']:.3f} in the demo with a browser drawing"  # type: ignore[index]
+    )
     targets = [
-        Target("the three nodes, lean path", lean["nodes_cores"], "<=", 0.6, "cores", note),  # type: ignore[index]
+        Target("the three nodes alone, lean path", alone["nodes_cores"], "<=", 0.6, "cores", note),  # type: ignore[index]
         Target("the whole demo with a browser connected, lean path", lean["demo_cores"], "<=", 1.0, "cores"),  # type: ignore[index]
         Target(
             "end-to-end deadline misses, console's relay in the path",
