@@ -41,6 +41,19 @@ jumps by several periods' worth, and a wave that moved it in one period would ne
 sent for it (its square), be cut by the bound and leave the motion behind for good; spread over tau_r it
 costs what was sent (a lag of tau_r on the channel, ``BilateralSetup.wave_smoothing_s``).
 
+At the hand-wheel the backward wave carries only the rack torque's effort (eq. W3: w_v = F / sqrt(2b)), which
+needs no integral to keep motion, and a wave rebuilt from the integral under jitter (eq. W5) would render the
+rack torque late by tau_r and by the periods it spreads each jump over. The hand-wheel side renders instead the
+newest backward wave received, within the energy received (``wave_render``):
+
+    w_h = clip(w_newest, -sqrt(2 (E_received - E_r) / dt), +sqrt(2 (E_received - E_r) / dt))     eq. (W6)
+
+The bound keeps the channel's output energy within what was sent, as in eq. (W5), so the channel stays passive
+for any delay, reordering or loss; what the bound withholds, (w_newest^2 - w_h^2) dt / 2, is never rendered
+later (the next period renders the next newest wave): it is the energy the layer dissipates on the road port.
+This receiver goes beyond Niemeyer and Slotine, who rebuild both ends' waves from their integrals;
+``benchmarks/bilateral.py`` measures both ends' fidelity and tracking.
+
 Arrays: a sender's state ``[U, E]`` (``wave_send``), a receiver's ``[U_r, E_r]`` (``wave_receive``).
 """
 
@@ -53,6 +66,9 @@ import numpy as np
 from foundation.jit import njit
 
 INTEGRAL, ENERGY, WAVE_SLOTS = range(3)  # slots of a sender's or a receiver's state
+# eq. (W6)'s allowance, relative to the energy received: a wave the vehicle side sent at a constant delay needs
+# exactly the energy that arrived with it, which sums of squares reproduce only to round-off
+ROUND_OFF = 1e-12
 
 
 def new_wave() -> np.ndarray:
@@ -106,3 +122,17 @@ def wave_receive(receiver: np.ndarray, integral: float, energy: float, smoothing
     receiver[INTEGRAL] += wave * dt
     receiver[ENERGY] += 0.5 * wave * wave * dt
     return wave
+
+
+@njit
+def wave_render(receiver: np.ndarray, wave: float, energy: float, dt: float) -> tuple[float, float]:
+    """Eq. (W6): the newest ``wave`` received, bounded by the ``energy`` received; (the wave rendered this period,
+    the energy the bound withheld)."""
+    room = energy - receiver[ENERGY]
+    rendered = wave
+    if 0.5 * wave * wave * dt > room + ROUND_OFF * energy:  # beyond round-off: the bound acts
+        cap = math.sqrt(2.0 * room / dt) if room > 0.0 else 0.0
+        rendered = min(max(wave, -cap), cap)
+    receiver[INTEGRAL] += rendered * dt
+    receiver[ENERGY] += 0.5 * rendered * rendered * dt
+    return rendered, 0.5 * (wave * wave - rendered * rendered) * dt

@@ -4,8 +4,10 @@ Each loop period, from the newest feedback the vehicle side sent (its rack-torqu
 wheel's angle th_w of that sample, the rack stiffness k_hat, the credit S of its port and the backward wave):
 
 1. the road's effort f_road: eq. (F5) or (F6) of ``handwheel_node.feel`` (none, tdpa); or (wave) the wave
-   channel's effort f_h = b th_h' + sqrt(2b) w_h (eq. W2 of ``foundation.wave_variables``, the backward wave
-   rebuilt by eq. W5; its forward wave goes out at once), of which sqrt(2b) w_h is the rack torque's part and
+   channel's effort f_h = b th_h' + sqrt(2b) w_h (eq. W2 of ``foundation.wave_variables``; w_h is the newest
+   backward wave, w_newest = g d_hat / sqrt(2b) of eq. W3, within the energy received, eq. W6, and what that
+   bound withholds counts as the road port's dissipated energy; the forward wave goes out at once), of which
+   sqrt(2b) w_h is the rack torque's part and
    b th_h' a damping: it stands in for the feel's own damping b_f (eq. F3) as far as b_f goes, so the driver
    feels max(b, b_f) of damping (the road port observes the whole effort f_h, the channel's);
 2. tdpa: the road port's passivity controller (eq. T1-T3 of ``foundation.tdpa``, credit S), and the end-stop
@@ -33,9 +35,9 @@ from __future__ import annotations
 import numpy as np
 
 from foundation.jit import njit
-from foundation.port_energy import PASSIVITY_TDPA, PASSIVITY_WAVE, PORT_SLOTS, port_work
+from foundation.port_energy import DISSIPATED, PASSIVITY_TDPA, PASSIVITY_WAVE, PORT_SLOTS, port_work
 from foundation.tdpa import passivity_control
-from foundation.wave_variables import WAVE_SLOTS, forward_wave, operator_effort, wave_receive, wave_send
+from foundation.wave_variables import WAVE_SLOTS, backward_wave, forward_wave, operator_effort, wave_render, wave_send
 from handwheel_node.feel import FeelLike, as_feel, end_stop_feel, road_feel, shaping_feel
 
 ROAD_PORT = 0
@@ -61,7 +63,6 @@ def operator_feel(
     state: np.ndarray,
     mode: int,
     impedance: float,
-    smoothing_s: float,
     feel: FeelLike,
     motor_limit_nm: float,
     angle: float,
@@ -70,7 +71,6 @@ def operator_feel(
     stiffness: float,
     wheel_angle: float,
     credit: float,
-    wave_integral: float,
     wave_energy: float,
     dt: float,
 ) -> tuple[float, float]:
@@ -81,7 +81,9 @@ def operator_feel(
         port_work(stop_port, state[HELD_STOP] * (angle - state[HELD_ANGLE]))
     shape = shaping_feel(feel, angle, velocity)
     if mode == PASSIVITY_WAVE:
-        backward = wave_receive(state[WAVE_RX : WAVE_RX + WAVE_SLOTS], wave_integral, wave_energy, smoothing_s, dt)
+        newest = backward_wave(impedance, as_feel(feel).gain * estimate)  # eq. W3's w_v of the newest feedback
+        backward, withheld = wave_render(state[WAVE_RX : WAVE_RX + WAVE_SLOTS], newest, wave_energy, dt)
+        road_port[DISSIPATED] += withheld  # eq. W6: what the bound withholds is never rendered
         road = operator_effort(impedance, velocity, backward)
         wave_send(state[WAVE_TX : WAVE_TX + WAVE_SLOTS], forward_wave(impedance, road, velocity), dt)
         wave_damping = impedance * velocity  # stands in for the feel's own damping as far as it goes

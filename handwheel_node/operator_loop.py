@@ -149,8 +149,8 @@ class OperatorLoop:
             estimate, stiffness, wheel, credit, vehicle_energy = feedback
         port, hw = self._port, self._hw
         motor, felt = operator_feel(
-            port, passivity_code(self.passivity), 1.0, 1.0, self._feel, hw.motor_torque_limit_nm, th, w,
-            estimate, stiffness, wheel, credit, 0.0, 0.0, dt,
+            port, passivity_code(self.passivity), 1.0, self._feel, hw.motor_torque_limit_nm, th, w,
+            estimate, stiffness, wheel, credit, 0.0, dt,
         )  # fmt: skip
         road, stop = port[ROAD_PORT : ROAD_PORT + PORT_SLOTS], port[STOP_PORT : STOP_PORT + PORT_SLOTS]
         sample = OperatorSample(

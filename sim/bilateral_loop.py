@@ -41,6 +41,7 @@ from controller_node.road_port import WAVE_TX as VEHICLE_WAVE_TX
 from controller_node.road_port import observe_road, vehicle_reference
 from foundation.jit import njit
 from foundation.port_energy import PORT_SLOTS, port_energy
+from foundation.wave_variables import ENERGY as WAVE_ENERGY
 from handwheel_node.bilateral import ROAD_PORT, STOP_PORT, operator_feel
 from handwheel_node.bilateral import WAVE_TX as HANDWHEEL_WAVE_TX
 from handwheel_node.driver import Arms, arm_torque
@@ -65,7 +66,7 @@ from wheel_node.sensor import encoder_reading
     REF_WAVE_E,
     REF_COLUMNS,
 ) = range(10)
-FB_ESTIMATE, FB_ANGLE, FB_VELOCITY, FB_STIFFNESS, FB_STAMP, FB_CREDIT, FB_WAVE, FB_WAVE_E, FB_COLUMNS = range(9)
+FB_ESTIMATE, FB_ANGLE, FB_VELOCITY, FB_STIFFNESS, FB_STAMP, FB_CREDIT, FB_WAVE_E, FB_COLUMNS = range(8)
 SENSE_ANGLE, SENSE_VELOCITY, SENSE_TORQUE, SENSE_COLUMNS = range(4)
 
 
@@ -204,14 +205,14 @@ def run_bilateral(
             fb_row_seen, fb_arrival = fb, t
         if fb >= 0:
             estimate, stiffness, wheel_seen = fb_pay[fb, FB_ESTIMATE], fb_pay[fb, FB_STIFFNESS], fb_pay[fb, FB_ANGLE]
-            credit, wave_int, wave_e = fb_pay[fb, FB_CREDIT], fb_pay[fb, FB_WAVE], fb_pay[fb, FB_WAVE_E]
+            credit, wave_e = fb_pay[fb, FB_CREDIT], fb_pay[fb, FB_WAVE_E]
             echo, held = fb_pay[fb, FB_STAMP], t - fb_arrival
         else:
-            estimate, stiffness, wheel_seen, credit, wave_int, wave_e = 0.0, 0.0, th_h, 0.0, 0.0, 0.0
+            estimate, stiffness, wheel_seen, credit, wave_e = 0.0, 0.0, th_h, 0.0, 0.0
             echo, held = math.nan, 0.0
         motor, felt = operator_feel(
-            hw_port, mode, impedance, settings.wave_smoothing_s, feel, hw.motor_torque_limit_nm, th_h, w_h,
-            estimate, stiffness, wheel_seen, credit, wave_int, wave_e, ts,
+            hw_port, mode, impedance, feel, hw.motor_torque_limit_nm, th_h, w_h, estimate, stiffness, wheel_seen,
+            credit, wave_e, ts,
         )  # fmt: skip
         ref_pay[k, REF_ANGLE], ref_pay[k, REF_VELOCITY], ref_pay[k, REF_ACCELERATION] = th_h, w_h, a_h
         ref_pay[k, REF_STAMP], ref_pay[k, REF_ECHO], ref_pay[k, REF_HELD] = t, echo, held
@@ -275,7 +276,7 @@ def run_bilateral(
         fb_pay[k, FB_ANGLE] = m_angle if sample >= 0 else 0.0
         fb_pay[k, FB_VELOCITY] = m_velocity
         fb_pay[k, FB_CREDIT] = credit_out
-        fb_pay[k, FB_WAVE], fb_pay[k, FB_WAVE_E] = wheel_port[VEHICLE_WAVE_TX], wheel_port[VEHICLE_WAVE_TX + 1]
+        fb_pay[k, FB_WAVE_E] = wheel_port[VEHICLE_WAVE_TX + WAVE_ENERGY]  # eq. W6 needs the energy alone
         line_send(lines.feedback[0], lines.feedback[1], t, lines.feedback_delays[k], lines.ordered, 0.0, 0.0,
                   -math.inf)  # fmt: skip
         rec.vehicle_energy[k] = port_energy(wheel_port[:PORT_SLOTS])

@@ -9,7 +9,8 @@ stable            not diverged; the hand-wheel within its lock and the road whee
                   of at most ``OSCILLATION_LIMIT_DEG``: what is left is the loop's own motion
 fidelity_rms_pct  the road torque the motor rendered against the estimate it was made from (g d_hat of the
                   same feedback sample), RMS over the periods in which the road port's passivity controller
-                  did not dissipate, in % of the estimate's peak
+                  (tdpa) or the wave's energy bound (wave, eq. W6) did not dissipate, in % of the estimate's peak
+dissipating_pct   the share of periods left out of the fidelity: those in which the layer dissipated, in %
 feel_rms_pct      the rendered road torque against g times the true rack torque at the same instant, in % of
                   the latter's peak (the delay's cost, and the estimate's)
 energy_min_j      the least energy the road port's observer held (the credit included); the end-stop and
@@ -48,6 +49,7 @@ class BilateralMetrics:
     stop_energy_min_j: float
     vehicle_energy_min_j: float
     dissipated_j: float  # by the road port's controller, over the run
+    dissipating_pct: float  # of the periods: the ones the fidelity leaves out
     rms_error_deg: float
     oscillation_rms_deg: float
     max_handwheel_deg: float
@@ -137,6 +139,7 @@ def bilateral_metrics(result: BilateralResult) -> BilateralMetrics:
         stop_energy_min_j=float(np.min(rec.stop_energy)),
         vehicle_energy_min_j=float(np.min(rec.vehicle_energy)),
         dissipated_j=float(rec.road_dissipated[-1]),
+        dissipating_pct=float(100.0 * np.mean(~not_dissipating)),
         rms_error_deg=float(np.degrees(np.sqrt(np.mean((rec.wheel_angle - rec.handwheel_angle) ** 2)))),
         oscillation_rms_deg=oscillation,
         max_handwheel_deg=float(np.degrees(np.max(np.abs(rec.handwheel_angle)))),

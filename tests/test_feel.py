@@ -37,9 +37,7 @@ def test_the_end_stop_feel_pushes_back_beyond_its_angle_only():
 
 def render(mode: int, estimate: float, angle: float = 0.0, velocity: float = 0.0, limit: float = 8.0):
     state = new_operator_port()
-    return operator_feel(
-        state, mode, 0.8, 0.0, FEEL, limit, angle, velocity, estimate, 0.0, 0.0, 0.0, 0.0, 0.0, 1e-3
-    ), state
+    return operator_feel(state, mode, 0.8, FEEL, limit, angle, velocity, estimate, 0.0, 0.0, 0.0, 0.0, 1e-3), state
 
 
 def test_the_motor_renders_the_feel_and_the_road_gets_what_the_limit_leaves():

@@ -19,6 +19,7 @@ from foundation.wave_variables import (
     vehicle_velocity,
     wave_position,
     wave_receive,
+    wave_render,
     wave_send,
 )
 
@@ -175,3 +176,48 @@ def test_a_wave_under_jitter_and_loss_never_carries_more_energy_than_was_sent():
         wave_receive(receiver, newest[1], newest[2], 0.03, dt)
         assert receiver[ENERGY] <= newest[2] + 1e-12
     assert receiver[INTEGRAL] == pytest.approx(newest[1], abs=0.05)  # and the motion catches up
+
+
+def sent_waves(steps: int, dt: float) -> tuple[list[float], list[float]]:
+    """A backward wave and the sender's energy after each period (eq. W1's u^2 / 2 summed)."""
+    sender, waves, energies = new_wave(), [], []
+    for k in range(steps):
+        waves.append(2.0 * math.sin(0.02 * k) + 0.5 * math.cos(0.11 * k))
+        wave_send(sender, waves[-1], dt)
+        energies.append(sender[ENERGY])
+    return waves, energies
+
+
+def test_the_newest_wave_through_a_constant_delay_is_rendered_whole_and_at_once():
+    dt, lag = 1e-3, 37
+    waves, energies = sent_waves(3000, dt)
+    receiver = new_wave()
+    for k in range(lag, 3000):
+        rendered, withheld = wave_render(receiver, waves[k - lag], energies[k - lag], dt)
+        assert rendered == waves[k - lag] and withheld == 0.0  # eq. (W6): no lag, nothing withheld
+
+
+def test_the_rendered_wave_under_jitter_and_loss_never_carries_more_energy_than_was_sent():
+    rng = np.random.default_rng(5)
+    dt = 1e-3
+    waves, energies = sent_waves(4000, dt)
+    receiver = new_wave()
+    arrivals: list[tuple[float, int]] = []
+    newest, withheld_sum, cut_periods = -1, 0.0, 0
+    for k in range(4000):
+        if rng.random() > 0.2:  # a fifth of the packets lost, the rest 20-120 periods late, reordered
+            arrivals.append((k + rng.uniform(20, 120), k))
+        for a in [a for a in arrivals if a[0] <= k]:
+            arrivals.remove(a)
+            newest = max(newest, a[1])  # the newest value wins
+        if newest < 0:
+            continue
+        before = receiver[ENERGY]
+        rendered, withheld = wave_render(receiver, waves[newest], energies[newest], dt)
+        assert receiver[ENERGY] <= energies[newest] * (1.0 + 1e-12)  # passive: out <= in
+        assert receiver[ENERGY] - before == pytest.approx(0.5 * rendered**2 * dt)
+        assert withheld == pytest.approx(0.5 * (waves[newest] ** 2 - rendered**2) * dt) and withheld >= 0.0
+        assert abs(rendered) <= abs(waves[newest]) and rendered * waves[newest] >= 0.0  # cut, never turned
+        withheld_sum += withheld
+        cut_periods += withheld > 0.0
+    assert 0 < cut_periods < 4000 // 4  # the bound acts, in a minority of periods
