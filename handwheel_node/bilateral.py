@@ -10,7 +10,9 @@ wheel's angle th_w of that sample, the rack stiffness k_hat, the credit S of its
    sqrt(2b) w_h is the rack torque's part and
    b th_h' a damping: it stands in for the feel's own damping b_f (eq. F3) as far as b_f goes, so the driver
    feels max(b, b_f) of damping (the road port observes the whole effort f_h, the channel's);
-2. tdpa: the road port's passivity controller (eq. T1-T3 of ``foundation.tdpa``, credit S), and the end-stop
+2. tdpa and wave: the road port's passivity controller (eq. T1-T3 of ``foundation.tdpa``, credit S); under
+   wave it guards what the wave channel cannot: a vehicle side that injects energy the road never put out (an
+   estimator settling at the start) reaches the driver through a passive channel whole; tdpa only: the end-stop
    port's (a one-port, no credit): the rendered end stop is a sampled stiff spring, active beyond the loop
    rate's z-width (Colgate and Schenkel 1997, "Passivity of a class of sampled-data systems: application to
    haptic interfaces", J. Robotic Systems 14(1)), which the one-port keeps passive as in Hannaford and Ryu 2002;
@@ -99,7 +101,7 @@ def operator_feel(
     shape = clip(shape, rest)
     low, high = -motor_limit_nm - stop - shape, motor_limit_nm - stop - shape  # what the motor has left
     road = min(max(road, low), high)
-    if mode == PASSIVITY_TDPA:
+    if mode == PASSIVITY_TDPA or mode == PASSIVITY_WAVE:
         road = min(max(passivity_control(road_port, credit, road, velocity, dt), low), high)
     port_work(road_port, road * velocity * dt)  # the road's energy of this period, sampled (eq. E0')
     state[HELD_ANGLE], state[HELD_STOP], state[STARTED] = angle, stop, 1.0

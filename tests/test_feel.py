@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from foundation.port_energy import PASSIVITY_NONE, PASSIVITY_TDPA, PASSIVITY_WAVE
+from foundation.port_energy import PASSIVITY_NONE, PASSIVITY_TDPA, PASSIVITY_WAVE, PORT_SLOTS, port_energy
 from handwheel_node.bilateral import ROAD_PORT, STOP_PORT, new_operator_port, operator_feel
 from handwheel_node.feel import FeelParams, end_stop_feel, feel_coefficients, road_feel, shaping_feel
 
@@ -35,9 +35,12 @@ def test_the_end_stop_feel_pushes_back_beyond_its_angle_only():
     assert end_stop_feel(FEEL, -p.end_stop_rad - 0.01, 0.0) == pytest.approx(-p.end_stop_stiffness_nm_rad * 0.01)
 
 
-def render(mode: int, estimate: float, angle: float = 0.0, velocity: float = 0.0, limit: float = 8.0):
+def render(
+    mode: int, estimate: float, angle: float = 0.0, velocity: float = 0.0, limit: float = 8.0, wave_energy: float = 0.0
+):
     state = new_operator_port()
-    return operator_feel(state, mode, 0.8, FEEL, limit, angle, velocity, estimate, 0.0, 0.0, 0.0, 0.0, 1e-3), state
+    feel = operator_feel(state, mode, 0.8, FEEL, limit, angle, velocity, estimate, 0.0, 0.0, 0.0, wave_energy, 1e-3)
+    return feel, state
 
 
 def test_the_motor_renders_the_feel_and_the_road_gets_what_the_limit_leaves():
@@ -66,3 +69,19 @@ def test_the_wave_mode_renders_the_backward_wave_and_counts_its_damping_as_the_f
     assert felt == pytest.approx(0.0)  # no backward wave received yet: no road torque
     shape = shaping_feel(FEEL, 0.0, 0.5) - damping * 0.5 + b * 0.5  # b stands in for b_f
     assert motor == pytest.approx(-shape)
+
+
+def test_the_wave_mode_renders_the_newest_wave_within_the_energy_received_and_the_port_stays_passive():
+    b, dt, estimate = 0.8, 1e-3, 10.0
+    wave = 0.3 * estimate / math.sqrt(2.0 * b)  # eq. W3's w_v of g d_hat, g = 0.3
+    (_, felt), state = render(PASSIVITY_WAVE, estimate, velocity=1.0, wave_energy=0.5 * wave**2 * dt)
+    assert felt == pytest.approx(0.3 * estimate)  # eq. (W6): whole, at once; it resists the motion (W > 0)
+    assert state[ROAD_PORT + 2] == 0.0
+    (_, felt), state = render(PASSIVITY_WAVE, estimate, velocity=1.0, wave_energy=0.125 * wave**2 * dt)
+    assert felt == pytest.approx(0.5 * 0.3 * estimate)  # a quarter of the energy: half the wave
+    assert state[ROAD_PORT + 2] == pytest.approx(0.5 * (wave**2 - (wave / 2) ** 2) * dt)  # withheld: dissipated
+    (_, felt), state = render(PASSIVITY_WAVE, estimate, velocity=-1.0, wave_energy=0.5 * wave**2 * dt)
+    # along the motion with an empty port, TDPA's controller (T1-T3) cuts the channel's whole effort
+    # f_h = b th_h' + sqrt(2b) w_h to nothing: the rack part felt is what is left of it, -b th_h'
+    assert felt == pytest.approx(-b * -1.0)
+    assert port_energy(state[ROAD_PORT : ROAD_PORT + PORT_SLOTS]) == pytest.approx(0.0, abs=1e-15)
