@@ -37,7 +37,7 @@ from __future__ import annotations
 import numpy as np
 
 from foundation.jit import njit
-from foundation.port_energy import DISSIPATED, PASSIVITY_TDPA, PASSIVITY_WAVE, PORT_SLOTS, port_work
+from foundation.port_energy import DISSIPATED, PASSIVITY_NONE, PASSIVITY_TDPA, PASSIVITY_WAVE, PORT_SLOTS, port_work
 from foundation.tdpa import passivity_control
 from foundation.wave_variables import WAVE_SLOTS, backward_wave, forward_wave, operator_effort, wave_render, wave_send
 from handwheel_node.feel import FeelLike, as_feel, end_stop_feel, road_feel, shaping_feel
@@ -101,7 +101,7 @@ def operator_feel(
     shape = clip(shape, rest)
     low, high = -motor_limit_nm - stop - shape, motor_limit_nm - stop - shape  # what the motor has left
     road = min(max(road, low), high)
-    if mode == PASSIVITY_TDPA or mode == PASSIVITY_WAVE:
+    if mode != PASSIVITY_NONE:  # tdpa or wave
         road = min(max(passivity_control(road_port, credit, road, velocity, dt), low), high)
     port_work(road_port, road * velocity * dt)  # the road's energy of this period, sampled (eq. E0')
     state[HELD_ANGLE], state[HELD_STOP], state[STARTED] = angle, stop, 1.0
