@@ -27,7 +27,8 @@ Targets:
 Reported beside them (no target): where the loop without a passivity layer first fails, per manoeuvre; the
 feel against the true rack torque per delay (what the delay costs); the end stop's z-width (the stiffest k_e
 without chatter, ``sim.steering_feel``) per delay with and without tdpa; the weave test's measures at
-100 km/h per mode and delay.
+100 km/h per mode and delay; the wave layer's worst fidelity and hands-off return over the matrix per wave
+impedance b (``WAVE_IMPEDANCES``), the trade that sets b.
 
 Run: ``python benchmarks/bilateral.py [--json] [--quick]`` (``--quick``: exact state and constant delays only);
 it publishes ``results/benchmarks/bilateral.json`` (``benchmarks.results``). Exit status 0 when every target is
@@ -65,6 +66,7 @@ STRETCH_DELAY_S = 0.1
 POSITION_WINDOW_S = 5.0
 ENERGY_FLOOR_J = -1e-9
 Z_WIDTH_DELAYS_S = (0.0, 0.05, 0.15, 0.5)
+WAVE_IMPEDANCES = (0.6, 0.7, 0.8, 1.0)  # b, Nm s/rad, about the default (sim.bilateral.BilateralSetup)
 Z_WIDTH_STIFFNESS = (100.0, 300.0, 1000.0, 3000.0, 10000.0, 15000.0, 20000.0, 30000.0)
 MANOEUVRES: dict[str, Callable[..., BilateralSetup]] = {
     "sine, light grip": lambda mode, delay, **kw: sine(mode, delay, "light", **kw),
@@ -75,8 +77,10 @@ MANOEUVRES: dict[str, Callable[..., BilateralSetup]] = {
 VEHICLE = {"controller": "pid", "actuator": ActuatorLimits.realistic()}
 
 
-def run_case(manoeuvre: str, mode: str, seconds: float, jitter: bool, encoder: bool) -> dict[str, Any]:
-    setup = MANOEUVRES[manoeuvre](mode, delay_spec(seconds, jitter), encoder=encoder, **VEHICLE)
+def run_case(
+    manoeuvre: str, mode: str, seconds: float, jitter: bool, encoder: bool, **changes: object
+) -> dict[str, Any]:
+    setup = MANOEUVRES[manoeuvre](mode, delay_spec(seconds, jitter), encoder=encoder, **VEHICLE, **changes)
     m = bilateral_metrics(simulate_bilateral(setup))
     return {
         "manoeuvre": manoeuvre,
@@ -88,7 +92,7 @@ def run_case(manoeuvre: str, mode: str, seconds: float, jitter: bool, encoder: b
     }
 
 
-def matrix(quick: bool) -> list[dict[str, Any]]:
+def matrix(quick: bool, modes: tuple[str, ...] = MODES, **changes: object) -> list[dict[str, Any]]:
     rows = []
     for encoder in (False,) if quick else (False, True):
         for jitter in (False,) if quick else (False, True):
@@ -96,9 +100,28 @@ def matrix(quick: bool) -> list[dict[str, Any]]:
                 if jitter and seconds == 0.0:
                     continue
                 for manoeuvre in MANOEUVRES:
-                    for mode in MODES:
-                        rows.append(run_case(manoeuvre, mode, seconds, jitter, encoder))
+                    for mode in modes:
+                        rows.append(run_case(manoeuvre, mode, seconds, jitter, encoder, **changes))
     return rows
+
+
+def wave_impedance_trade(quick: bool) -> list[dict[str, Any]]:
+    """The wave layer's worst fidelity and hands-off return (to 150 ms) per impedance b, on the whole matrix: the
+    wave's damping b th_h' saturates the motor in a fast release (fidelity), a smaller b lets a released wheel
+    overshoot (return)."""
+    out = []
+    for b in WAVE_IMPEDANCES:
+        rows = matrix(quick, ("wave",), wave_impedance_nms=b)
+        returns = [r for r in rows if r["return_overshoot_deg"] is not None and r["delay_ms"] <= 1e3 * RETURN_DELAY_S]
+        out.append({
+            "wave_impedance_nms": b,
+            "default": b == BilateralSetup().wave_impedance_nms,
+            "fidelity_worst_pct": worst([r["fidelity_rms_pct"] for r in rows]),
+            "return_overshoot_worst_deg": worst([r["return_overshoot_deg"] for r in returns]),
+            "return_settle_worst_s": worst([r["return_settle_s"] for r in returns]),
+            "unstable_cases": sum(not r["stable"] for r in rows),
+        })  # fmt: skip
+    return out
 
 
 def first_failures(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -265,6 +288,7 @@ def measure(quick: bool) -> tuple[dict[str, Any], list[Target]]:
         "feel_per_delay": feel,
         "z_width": z_width(),
         "weave_100kmh": weave_table(),
+        "wave_impedance": wave_impedance_trade(quick),
         "matrix": rows,
     }
     return figures, targets
@@ -288,6 +312,13 @@ def text(p: dict[str, Any]) -> str:
     lines.append("z-width, the stiffest end stop without chatter (Nm/rad): delay  none  tdpa")
     for r in p["z_width"]:
         lines.append(f"  {r['delay_ms']:>5} ms  {r['none_z_width_nm_rad']}  {r['tdpa_z_width_nm_rad']}")
+    lines.append("wave impedance b: worst fidelity %, return overshoot deg and settle s to 150 ms")
+    for r in p["wave_impedance"]:
+        mark = " (default)" if r["default"] else ""
+        lines.append(
+            f"  b {r['wave_impedance_nms']:g}{mark}: {r['fidelity_worst_pct']:.2f} %, "
+            f"{r['return_overshoot_worst_deg']:.2f} deg, {r['return_settle_worst_s']:.2f} s"
+        )
     return "\n".join(lines)
 
 
