@@ -6,7 +6,10 @@ rack torque the vehicle side estimated (g d_hat, as it reached the hand-wheel), 
 torque against the motor's limit, hands on or off, and each port's energy and dissipation. The grip, the
 passivity layer and the feel gain are set from the panel: GUI callbacks only mark the choice, the console's
 loop sends it as a ``FeelSetting`` on .../handwheel/feel on change and once a second (the hand-wheel
-applies it idempotently), like the console's other settings.
+applies it idempotently), like the console's other settings. The controls start from the hand-wheel's own
+settings, those of its first telemetry, and nothing is sent before: the console never overrides the grip,
+layer or gain a run was started with. A run switches between ``none`` and ``tdpa`` at runtime, never into or
+out of ``wave`` (``handwheel_node.operator_loop``): a wave run's layer offers ``wave`` alone.
 """
 
 from __future__ import annotations
@@ -21,7 +24,8 @@ from foundation.keys import Keys
 from foundation.messages import BilateralTelemetry, FeelSetting, MessageError
 
 GRIP_CHOICES = ("firm", "light", "hands-off")  # handwheel_node.driver.GRIPS
-PASSIVITY_CHOICES = ("tdpa", "none")  # handwheel_node.operator_loop.LIVE_PASSIVITY
+PASSIVITY_CHOICES = ("tdpa", "none")  # what a run switches between (handwheel_node.operator_loop.runtime_passivity)
+WAVE_CHOICES = ("wave",)  # a wave run's only layer
 SERIES = ("felt_road_nm", "driver_torque_nm", "sent_estimate_nm")
 GAUGE_CELLS = 20
 GAUGE_FULL_NM = 8.0  # the production hand-wheel's motor limit (handwheel_node.wheel_model.DEVICES)
@@ -73,7 +77,8 @@ class FeelPanel:
                     viser.uplot.Series(label="rack (g d_hat)", stroke="green", width=2),
                 ),
             )
-        self._changed = True
+        self._changed = False
+        self._adopted = False  # the controls hold the hand-wheel's settings (its first telemetry)
         for handle in (self.grip, self.passivity, self.gain):
             handle.on_update(lambda _: self._mark())
         self._ring = session.declare_subscriber(keys.handwheel_telemetry, zenoh.handlers.RingChannel(1))
@@ -86,9 +91,23 @@ class FeelPanel:
     def _mark(self) -> None:
         self._changed = True
 
+    def _adopt(self, message: BilateralTelemetry) -> None:
+        """The controls take the hand-wheel's grip, layer and gain."""
+        if message.passivity == "wave":
+            self.passivity.options = WAVE_CHOICES
+        if message.grip in GRIP_CHOICES:
+            self.grip.value = message.grip
+        if message.passivity in self.passivity.options:
+            self.passivity.value = message.passivity
+        self.gain.value = message.feel_gain
+        self._changed, self._adopted = False, True
+
     def tick(self, stamp_ns: int, resend: bool) -> None:
-        """Send the settings if changed (or ``resend``), take the newest window into the plot's data."""
-        if self._changed or resend:
+        """Send the settings if changed (or ``resend``) once adopted, take the newest window into the plot's data."""
+        message = self._newest()
+        if message is not None and not self._adopted:
+            self._adopt(message)
+        if self._adopted and (self._changed or resend):
             self._changed = False
             self._seq += 1
             setting = FeelSetting(
@@ -99,19 +118,23 @@ class FeelPanel:
                 feel_gain=float(self.gain.value),
             )
             self._pub.put(setting.encode())
-        sample = self._ring.try_recv()
-        if sample is None:
-            return
-        try:
-            message = BilateralTelemetry.decode(sample.payload.to_bytes())
-        except MessageError:
-            return
-        if not message.time_s:
+        if message is None:
             return
         self._t.append(message.time_s[-1])
         for name in SERIES:
             self._values[name].append(getattr(message, name)[-1])
         self.text.content = feel_markdown(message)
+
+    def _newest(self) -> BilateralTelemetry | None:
+        """The newest telemetry window with a period in it, if one came."""
+        sample = self._ring.try_recv()
+        if sample is None:
+            return None
+        try:
+            message = BilateralTelemetry.decode(sample.payload.to_bytes())
+        except MessageError:
+            return None
+        return message if message.time_s else None
 
     def draw(self) -> None:
         if len(self._t) < 2:

@@ -12,13 +12,16 @@ and monotonic times. The same kernels as the offline loop's step 2 (``sim.bilate
   closes, held until the next; a = 0 before an echo. The horizon the preview uses moves towards the
   measured a at most ``AGE_SLEW`` seconds per second, so the previewed reference never jumps (at the first
   echo a steps from 0 to the round trip's half, and the controller's stream supervision refuses a reference
-  that jumps: ``controller_node.supervision``); the offline loop steps it;
+  that jumps: ``controller_node.supervision``); the offline loop steps it. With the passivity layer ``wave``
+  (the newest port's) the reference is the wave channel's instead (``controller_node.road_port.vehicle_reference``,
+  eq. W3-W5, the offline loop's kernel over the interval between references, the port's forward wave and
+  F = g d_hat), joined at the first wave port (``join_wave``);
 - per wheel sample, over the interval h between sample stamps (the wheel's clock): the rack observer
   (``controller_node.estimation.rack_torque``, eq. R1-R2) from the estimated velocity and the torque the
   wheel reports applying, the rack stiffness (eq. K1-K2), and the road port (``controller_node.road_port``:
   effort F = g d_hat with the feel gain g of the newest port message, eq. E1 and T4's credit);
 - the feedback (``RoadFeedback``): d_hat, k_hat, the sample's angle and velocity, the credit, the port's W,
-  stamped with this node's clock.
+  the backward wave's integral and energy, stamped with this node's clock.
 
 A sample the core answered with no command (no reference, a stream withheld) leaves the estimates as they are;
 the feedback still goes out, so the hand-wheel keeps its echo.
@@ -33,10 +36,11 @@ import numpy as np
 
 from controller_node.estimation.rack_stiffness import STIFFNESS_SLOTS, StiffnessParams, stiffness_update
 from controller_node.estimation.rack_torque import OBSERVER_SLOTS, RackObserverParams, rack_observer_update
-from controller_node.reference_preview import PreviewParams, echo_age, preview
-from controller_node.road_port import CREDIT, new_vehicle_port, observe_road
+from controller_node.reference_preview import PreviewParams, echo_age
+from controller_node.road_port import CREDIT, WAVE_TX, join_wave, new_vehicle_port, observe_road, vehicle_reference
 from foundation.messages import HandwheelCommand, HandwheelPort, RoadFeedback, TorqueCommand, WheelState
-from foundation.port_energy import PORT_SLOTS, port_energy
+from foundation.port_energy import PORT_SLOTS, PassivityMode, passivity_code, port_energy
+from foundation.wave_variables import ENERGY, INTEGRAL, WAVE_IMPEDANCE_NMS, WAVE_SMOOTHING_S
 
 NS = 1_000_000_000
 AGE_SLEW = 1.0  # s/s: the previewed angle moves at most (1 + AGE_SLEW) times the hand-wheel's rate
@@ -47,7 +51,9 @@ class RoadPortParams:
     observer: RackObserverParams = field(default_factory=RackObserverParams)
     stiffness: StiffnessParams = field(default_factory=StiffnessParams)
     preview: PreviewParams = field(default_factory=PreviewParams)
-    max_dt_s: float = 0.05  # a longer interval between samples (a gap) counts as this long
+    wave_impedance_nms: float = WAVE_IMPEDANCE_NMS  # b: the hand-wheel's (handwheel_node.operator_loop)
+    wave_smoothing_s: float = WAVE_SMOOTHING_S  # tau_r
+    max_dt_s: float = 0.05  # a longer interval between samples or references (a gap) counts as this long
 
 
 class VehicleRoadPort:
@@ -68,6 +74,12 @@ class VehicleRoadPort:
         self.measured_age_s = 0.0  # a of eq. (A1), from the newest echo
         self.age_s = 0.0  # the horizon the preview uses, slewing towards it
         self._previewed_ns: int | None = None
+        self._wave: tuple[float, float, float] | None = None  # the wave channel's reference, once joined
+
+    @property
+    def passivity(self) -> PassivityMode:
+        """The layer of the newest port message (none before one)."""
+        return "none" if self._echo is None else self._echo.passivity
 
     def on_port(self, port: HandwheelPort, now_ns: int) -> None:
         """A port message arrived at ``now_ns``: its echo gives the age a (eq. A1), held until the next."""
@@ -76,11 +88,34 @@ class VehicleRoadPort:
         self.measured_age_s = float(echo_age(now_ns / NS, stamp, port.held_s))
 
     def previewed(self, command: HandwheelCommand, now_ns: int) -> HandwheelCommand:
-        """The reference the law tracks: ``command``'s angle previewed over the age (eq. A2), its horizon slewed."""
+        """The reference the law tracks: ``command``'s angle previewed over the age (eq. A2), its horizon slewed;
+        or the wave channel's over the interval since the last reference (eq. W3-W5)."""
         last, self._previewed_ns = self._previewed_ns, now_ns
-        step = 0.0 if last is None else AGE_SLEW * max(now_ns - last, 0) / NS
+        interval = 0.0 if last is None else max(now_ns - last, 0) / NS
+        step = AGE_SLEW * interval
         self.age_s += min(max(self.measured_age_s - self.age_s, -step), step)
-        angle = preview(command.angle_rad, command.velocity_rad_s, self.age_s, self.params.preview.horizon_cap_s)
+        p, port, mode = self.params, self._echo, self.passivity
+        if port is None or mode != "wave":
+            self._wave = None
+        elif self._wave is None:
+            join_wave(self._port, p.wave_impedance_nms, command.angle_rad, port.wave_integral, port.wave_energy_j)
+            self._wave = (command.angle_rad, 0.0, 0.0)
+        elif interval > 0.0:
+            self._wave = vehicle_reference(
+                self._port, passivity_code(mode), p.wave_impedance_nms, p.wave_smoothing_s,
+                p.preview.horizon_cap_s, command.angle_rad, command.velocity_rad_s, command.acceleration_rad_s2,
+                self.age_s, port.wave_integral, port.wave_energy_j, self.feel_gain * self.estimate_nm,
+                min(interval, p.max_dt_s),
+            )  # fmt: skip
+        if self._wave is not None:
+            angle, velocity, acceleration = self._wave
+            return replace(
+                command, angle_rad=float(angle), velocity_rad_s=float(velocity), acceleration_rad_s2=float(acceleration)
+            )
+        angle, _, _ = vehicle_reference(
+            self._port, passivity_code(mode), p.wave_impedance_nms, p.wave_smoothing_s, p.preview.horizon_cap_s,
+            command.angle_rad, command.velocity_rad_s, command.acceleration_rad_s2, self.age_s, 0.0, 0.0, 0.0, 0.0,
+        )  # fmt: skip
         return replace(command, angle_rad=float(angle))
 
     def on_sample(self, state: WheelState, command: TorqueCommand | None, now_ns: int) -> RoadFeedback:
@@ -106,6 +141,8 @@ class VehicleRoadPort:
             wheel_velocity_rad_s=0.0 if command is None else velocity,
             credit_j=self.credit_j,
             vehicle_energy_j=self.energy_j,
+            wave_integral=float(self._port[WAVE_TX + INTEGRAL]),
+            wave_energy_j=float(self._port[WAVE_TX + ENERGY]),
         )
 
     @property
@@ -139,6 +176,9 @@ def warm_road_port() -> None:
     port = VehicleRoadPort()
     port.on_port(HandwheelPort(seq=1, stamp_ns=1, echo_stamp_ns=1, feel_gain=1.0), NS)
     port.previewed(HandwheelCommand(seq=1, stamp_ns=1), NS)
+    port.on_port(HandwheelPort(seq=2, stamp_ns=2, echo_stamp_ns=1, feel_gain=1.0, passivity="wave"), NS)
+    for k in range(3):
+        port.previewed(HandwheelCommand(seq=2 + k, stamp_ns=2 + k), NS + k * 1_000_000)
     command = TorqueCommand(seq=1, stamp_ns=1)
     for seq in (1, 2):
         port.on_sample(WheelState(seq=seq, stamp_ns=seq * 1_000_000), command, NS)

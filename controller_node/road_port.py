@@ -13,7 +13,10 @@ none, tdpa  the reference is the hand-wheel's, previewed over its measured age (
 wave        the reference is the wave channel's (eq. W3-W5 of ``foundation.wave_variables``): the forward wave
             rebuilt from the integral and energy received, the velocity v_v and the position x_v it commands,
             the backward wave from F (its matching damper in series); x_0 is the hand-wheel's angle in the
-            first reference received.
+            first reference received. A live vehicle side may join a channel already running: it starts its
+            end at the first forward wave it receives (``join_wave``: the receiver caught up with the
+            integral and energy sent so far, x_0 such that x_v is the hand-wheel's angle then), so what the
+            hand-wheel moved before it joined does not move the road wheel.
 
 The feedback message carries d_hat, the sample's road-wheel angle and velocity, the rack stiffness k_hat
 (``controller_node.estimation.rack_stiffness``, for the predictive feel), the vehicle's stamp (for the echo of
@@ -31,6 +34,8 @@ from foundation.jit import njit
 from foundation.port_energy import PASSIVITY_WAVE, PORT_SLOTS, port_energy, port_work
 from foundation.tdpa import road_credit
 from foundation.wave_variables import (
+    ENERGY,
+    INTEGRAL,
     WAVE_SLOTS,
     backward_wave,
     vehicle_velocity,
@@ -82,6 +87,14 @@ def vehicle_reference(
     wave_send(tx, backward_wave(impedance, effort), dt)
     state[EFFORT_INTEGRAL] += effort * dt
     return wave_position(impedance, state[ORIGIN], rx[0], state[EFFORT_INTEGRAL]), commanded, 0.0
+
+
+@njit
+def join_wave(state: np.ndarray, impedance: float, angle: float, wave_integral: float, wave_energy: float) -> None:
+    """Start the vehicle's end of a running wave channel (module docstring): the receiver caught up,
+    [U_r, E_r] = [U, E], and x_0 such that eq. (W4) puts x_v at the hand-wheel's angle th_h now."""
+    state[WAVE_RX + INTEGRAL], state[WAVE_RX + ENERGY] = wave_integral, wave_energy
+    state[ORIGIN] = angle - wave_position(impedance, 0.0, wave_integral, state[EFFORT_INTEGRAL])
 
 
 @njit

@@ -128,6 +128,8 @@ class Message:
 # detection, left only after an operator's ArmCommand (wheel_node.core).
 WatchdogState = Literal["waiting", "engaged", "fault", "tripped"]
 SAFE_STATES: tuple[WatchdogState, ...] = ("fault", "tripped")  # the actuator shorted: no command applied
+# a bilateral hand-wheel's passivity layer (foundation.port_energy; docs/bilateral.md)
+PassivityMode = Literal["none", "tdpa", "wave"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -317,11 +319,14 @@ class RoadFeedback(Message):
 
     The road port's variables (``controller_node.road_port``): the rack torque estimate d_hat, the rack
     stiffness k_hat and the sample's road-wheel angle and velocity (the feel law's eq. F5-F6), the credit S of
-    the vehicle port (eq. T4 of ``foundation.tdpa``) and that port's observed energy; ``stamp_ns`` is the
-    vehicle's clock, which the hand-wheel echoes (eq. A1 of ``controller_node.reference_preview``).
+    the vehicle port (eq. T4 of ``foundation.tdpa``) and that port's observed energy, and the backward wave's
+    integral and energy (eq. W3-W5 of ``foundation.wave_variables``; zero unless the layer is ``wave``);
+    ``stamp_ns`` is the vehicle's clock, which the hand-wheel echoes (eq. A1 of
+    ``controller_node.reference_preview``).
     """
 
     SCHEMA: ClassVar[str] = "sbw.RoadFeedback"
+    VERSION: ClassVar[int] = 3  # 3: the backward wave's integral and energy
     E2E: ClassVar[bool] = True
     rack_torque_nm: float = bounded(-_TORQUE, _TORQUE, 0.0)  # d_hat
     rack_stiffness_nm_rad: float = bounded(-_RATE, _RATE, 0.0)  # k_hat
@@ -329,6 +334,8 @@ class RoadFeedback(Message):
     wheel_velocity_rad_s: float = bounded(-_RATE, _RATE, 0.0)
     credit_j: float = bounded(-_ENERGY, _ENERGY, 0.0)  # S
     vehicle_energy_j: float = bounded(-_ENERGY, _ENERGY, 0.0)  # W of the vehicle port
+    wave_integral: float = bounded(-_ENERGY, _ENERGY, 0.0)  # int w_v dt (passivity wave)
+    wave_energy_j: float = bounded(0.0, _ENERGY, 0.0)  # int w_v^2 / 2 dt
 
 
 @dataclass(frozen=True, slots=True)
@@ -336,15 +343,21 @@ class HandwheelPort(Message):
     """A bilateral hand-wheel's port beside its reference (key .../handwheel/port), about 100 Hz.
 
     The echo of the newest feedback: its ``stamp_ns`` (0: none yet) and how long the hand-wheel has held it by
-    its own clock (eq. A1 of ``controller_node.reference_preview``); and the feel gain g, the vehicle port's
-    power scaling (its effort F = g d_hat).
+    its own clock (eq. A1 of ``controller_node.reference_preview``); the feel gain g, the vehicle port's
+    power scaling (its effort F = g d_hat); the passivity layer, which tells the vehicle side what reference to
+    track (``controller_node.road_port``), and the forward wave's integral and energy (eq. W2, W5 of
+    ``foundation.wave_variables``; zero unless the layer is ``wave``).
     """
 
     SCHEMA: ClassVar[str] = "sbw.HandwheelPort"
+    VERSION: ClassVar[int] = 3  # 3: the passivity layer, the forward wave's integral and energy
     E2E: ClassVar[bool] = True
     echo_stamp_ns: int = bounded(0, 2**63 - 1, 0)
     held_s: float = bounded(0.0, 1e6, 0.0)
     feel_gain: float = bounded(0.0, _GAIN, 0.0)  # g
+    passivity: PassivityMode = "none"
+    wave_integral: float = bounded(-_ENERGY, _ENERGY, 0.0)  # int u_h dt (passivity wave)
+    wave_energy_j: float = bounded(0.0, _ENERGY, 0.0)  # int u_h^2 / 2 dt
 
 
 @dataclass(frozen=True, slots=True)

@@ -34,14 +34,14 @@ A port's state is a float array of ``PORT_SLOTS`` (its layout below), what the k
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import get_args
 
 import numpy as np
 
 from foundation.jit import njit
+from foundation.messages import PassivityMode
 
-PassivityMode = Literal["none", "tdpa", "wave"]
-PASSIVITY_MODES: tuple[PassivityMode, ...] = ("none", "tdpa", "wave")
+PASSIVITY_MODES: tuple[PassivityMode, ...] = get_args(PassivityMode)
 PASSIVITY_NONE, PASSIVITY_TDPA, PASSIVITY_WAVE = range(3)  # the kernels' codes, in the order of PASSIVITY_MODES
 
 E_IN, E_OUT, DISSIPATED, PORT_SLOTS = range(4)  # slots of a port's state

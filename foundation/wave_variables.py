@@ -53,6 +53,8 @@ import numpy as np
 from foundation.jit import njit
 
 INTEGRAL, ENERGY, WAVE_SLOTS = range(3)  # slots of a sender's or a receiver's state
+WAVE_IMPEDANCE_NMS = 0.8  # b, Nm s/rad: the channel's, on both ends (its choice: docs/bilateral.md)
+WAVE_SMOOTHING_S = 0.06  # tau_r of eq. (W5), each receiver's (its choice: docs/bilateral.md)
 
 
 def new_wave() -> np.ndarray:

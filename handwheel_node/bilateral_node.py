@@ -5,12 +5,13 @@ Each period (``handwheel_node.operator_loop.OperatorLoop``): the newest road fee
 motor renders through the passivity layer; the hand-wheel's measured state goes out as the reference
 (``HandwheelCommand``, as in the reference mode) with, every ``PORT_PERIODS`` periods, its port beside it
 (``HandwheelPort``: the echo of the feedback's stamp, the time it was held by this node's clock, the feel
-gain); the model then moves over the
-period under the driver's arms. Settings: a ``HandwheelSetting`` changes the driver's intention (the profile)
-as in the reference mode, a ``FeelSetting`` on .../handwheel/feel the grip, the passivity layer and the feel
-gain. Every ``TELEMETRY_PERIODS`` periods the record of each goes out as a ``BilateralTelemetry`` on
-.../handwheel/telemetry (what the console plots and ``sbw demo --json`` judges); the status (10 Hz) holds the
-newest torques and each port's energy and dissipation.
+gain, the passivity layer and the forward wave's integral and energy: eq. W5 rebuilds the wave from the
+integral, so a port every ``PORT_PERIODS`` periods carries it whole, within the receiver's tau_r); the model
+then moves over the period under the driver's arms. Settings: a ``HandwheelSetting`` changes the driver's
+intention (the profile) as in the reference mode, a ``FeelSetting`` on .../handwheel/feel the grip, the
+passivity layer and the feel gain. Every ``TELEMETRY_PERIODS`` periods the record of each goes out as a
+``BilateralTelemetry`` on .../handwheel/telemetry (what the console plots and ``sbw demo --json`` judges); the
+status (10 Hz) holds the newest torques and each port's energy and dissipation.
 """
 
 from __future__ import annotations
@@ -129,8 +130,16 @@ def bilateral_loop(args: argparse.Namespace, stop: threading.Event, core: Handwh
         if seq % PORT_PERIODS == 1:  # its own counter: the E2E check delivers only a message one ahead
             echo, held = (0, 0.0) if feedback is None else (feedback.stamp_ns, (now - received_ns) / NS)
             ports_sent += 1
+            wave_integral, wave_energy = operator.forward_wave
             port = HandwheelPort(
-                seq=ports_sent, stamp_ns=now, echo_stamp_ns=echo, held_s=held, feel_gain=operator.feel.gain
+                seq=ports_sent,
+                stamp_ns=now,
+                echo_stamp_ns=echo,
+                held_s=held,
+                feel_gain=operator.feel.gain,
+                passivity=operator.passivity,
+                wave_integral=wave_integral,
+                wave_energy_j=wave_energy,
             )
             port_pub.put(port)
         record.add(sample)
@@ -151,6 +160,8 @@ def _feedback(message: RoadFeedback) -> Feedback:
         message.wheel_angle_rad,
         message.credit_j,
         message.vehicle_energy_j,
+        message.wave_integral,
+        message.wave_energy_j,
     )
 
 

@@ -13,9 +13,13 @@ length dt and the newest feedback. Each period, in the order of ``sim.bilateral_
    (``handwheel_node.core.HandwheelCore``) sampled at t.
 
 The grip follows ``DriverParams`` (its scheduled changes) and, at runtime, each ``set_feel``: a change of
-grip at t is eq. (D2) from the grip held then. The passivity layer runs ``none`` or ``tdpa`` live: the wave
-variables change the vehicle side's reference too (``controller_node.road_port``), which the live
-controller does not run.
+grip at t is eq. (D2) from the grip held then. The passivity layer is ``none``, ``tdpa`` or ``wave``; with
+``wave`` the feel is the wave channel's effort (eq. W2 of ``foundation.wave_variables``, its impedance b and
+smoothing tau_r those of the offline loop), the backward wave rebuilt from the feedback's integral and energy,
+and the forward wave's integral and energy go out in the port (``forward_wave``). A run switches between
+``none`` and ``tdpa`` at runtime, never into or out of ``wave``: the wave channel's integrals and the vehicle's
+origin of eq. (W4) hold from the start of the run, and a channel joined midway would move the road wheel by
+what the integrals left out.
 """
 
 from __future__ import annotations
@@ -27,7 +31,8 @@ from typing import NamedTuple
 
 from foundation.jit import njit
 from foundation.port_energy import DISSIPATED, PORT_SLOTS, PassivityMode, passivity_code, port_energy
-from handwheel_node.bilateral import ROAD_PORT, STOP_PORT, new_operator_port, operator_feel
+from foundation.wave_variables import ENERGY, INTEGRAL, WAVE_IMPEDANCE_NMS, WAVE_SMOOTHING_S
+from handwheel_node.bilateral import ROAD_PORT, STOP_PORT, WAVE_TX, new_operator_port, operator_feel
 from handwheel_node.core import HandwheelCore
 from handwheel_node.driver import Arms, DriverParams, GripChange, arm_torque, arms, grip, grip_at, parse_grip_changes
 from handwheel_node.feel import FeelParams, feel_coefficients
@@ -40,13 +45,12 @@ from handwheel_node.wheel_model import (
     handwheel_rk4_step,
 )
 
-LIVE_PASSIVITY: tuple[PassivityMode, ...] = ("none", "tdpa")
 
-
-def live_passivity(mode: str) -> PassivityMode:
-    """``mode`` if the live loop runs it; ValueError otherwise."""
-    if mode not in LIVE_PASSIVITY:
-        raise ValueError(f"the live bilateral loop runs passivity {' or '.join(LIVE_PASSIVITY)}, not {mode!r}")
+def runtime_passivity(current: PassivityMode, mode: str) -> PassivityMode:
+    """``mode`` if a run with ``current`` may switch to it now (module docstring); ValueError otherwise."""
+    passivity_code(mode)
+    if (mode == "wave") != (current == "wave"):
+        raise ValueError(f"passivity {current} cannot become {mode} at runtime: the wave channel runs from the start")
     return mode  # type: ignore[return-value]
 
 
@@ -58,6 +62,8 @@ class Feedback(NamedTuple):
     wheel_angle_rad: float  # th_w of its sample
     credit_j: float  # S
     vehicle_energy_j: float
+    wave_integral: float = 0.0  # int w_v dt of the backward wave (passivity wave)
+    wave_energy_j: float = 0.0
 
 
 class OperatorSample(NamedTuple):
@@ -86,14 +92,18 @@ class OperatorParams:
     feel: FeelParams = field(default_factory=FeelParams)
     driver: DriverParams = field(default_factory=DriverParams)
     passivity: PassivityMode = "tdpa"
+    wave_impedance_nms: float = WAVE_IMPEDANCE_NMS  # b
+    wave_smoothing_s: float = WAVE_SMOOTHING_S  # tau_r
     substeps: int = 4
     max_dt_s: float = 0.01  # a longer period (a stalled node) is integrated as this long
     initial_angle_rad: float = 0.0
 
     def __post_init__(self) -> None:
-        live_passivity(self.passivity)
+        passivity_code(self.passivity)
         if self.substeps < 1 or not self.max_dt_s > 0.0:
             raise ValueError("operator loop: substeps >= 1 and max_dt_s > 0")
+        if not (self.wave_impedance_nms > 0.0 and self.wave_smoothing_s > 0.0):
+            raise ValueError("operator loop: the wave impedance and smoothing must be positive")
 
 
 def operator_params(args: argparse.Namespace) -> OperatorParams:
@@ -120,6 +130,7 @@ class OperatorLoop:
         self._feel = feel_coefficients(self.feel)
         self._hw = handwheel_coefficients(self.params.handwheel)
         self._port = new_operator_port()
+        self._forward_wave = (0.0, 0.0)
         self.angle, self.velocity, self.acceleration = self.params.initial_angle_rad, 0.0, 0.0
 
     @property
@@ -127,10 +138,16 @@ class OperatorLoop:
         """The grip the driver holds or moves to now."""
         return self.driver.changes[-1].grip if self.driver.changes else self.driver.initial
 
+    @property
+    def forward_wave(self) -> tuple[float, float]:
+        """(int u_h dt, int u_h^2 / 2 dt) up to the last period's start, the instant of the angle it went out with:
+        what the port message carries (zero unless ``wave``), so the vehicle joins the channel at that angle."""
+        return self._forward_wave
+
     def set_feel(self, grip_name: str, passivity: str, feel_gain: float, t: float) -> None:
         """A runtime setting at t; ValueError (nothing changes) for an unknown grip or layer or a bad gain."""
         grip(grip_name)
-        mode = live_passivity(passivity)
+        mode = runtime_passivity(self.passivity, passivity)
         feel = replace(self.feel, gain=feel_gain)
         if grip_name != self.grip_name:
             kept = tuple(c for c in self.driver.changes if c.at_s <= t)
@@ -143,14 +160,13 @@ class OperatorLoop:
         target = self.intention.sample(t)
         held = arms(grip_at(self.driver, t), target.angle, target.velocity)
         th, w = self.angle, self.velocity
-        if feedback is None:
-            estimate, stiffness, wheel, credit, vehicle_energy = 0.0, 0.0, th, 0.0, math.nan
-        else:
-            estimate, stiffness, wheel, credit, vehicle_energy = feedback
-        port, hw = self._port, self._hw
+        fb = Feedback(0.0, 0.0, th, 0.0, math.nan) if feedback is None else feedback  # before any: no road
+        port, hw, params = self._port, self._hw, self.params
+        self._forward_wave = float(port[WAVE_TX + INTEGRAL]), float(port[WAVE_TX + ENERGY])
         motor, felt = operator_feel(
-            port, passivity_code(self.passivity), 1.0, 1.0, self._feel, hw.motor_torque_limit_nm, th, w,
-            estimate, stiffness, wheel, credit, 0.0, 0.0, dt,
+            port, passivity_code(self.passivity), params.wave_impedance_nms, params.wave_smoothing_s, self._feel,
+            hw.motor_torque_limit_nm, th, w, fb.estimate_nm, fb.stiffness_nm_rad, fb.wheel_angle_rad, fb.credit_j,
+            fb.wave_integral, fb.wave_energy_j, dt,
         )  # fmt: skip
         road, stop = port[ROAD_PORT : ROAD_PORT + PORT_SLOTS], port[STOP_PORT : STOP_PORT + PORT_SLOTS]
         sample = OperatorSample(
@@ -163,12 +179,12 @@ class OperatorLoop:
             driver_torque_nm=float(arm_torque(held, th, w)),
             motor_torque_nm=float(motor),
             felt_road_nm=float(felt),
-            sent_estimate_nm=math.nan if feedback is None else self.feel.gain * estimate,
-            road_energy_j=float(port_energy(road)) + credit,
+            sent_estimate_nm=math.nan if feedback is None else self.feel.gain * fb.estimate_nm,
+            road_energy_j=float(port_energy(road)) + fb.credit_j,
             road_dissipated_j=float(road[DISSIPATED]),
             stop_energy_j=float(port_energy(stop)),
             stop_dissipated_j=float(stop[DISSIPATED]),
-            vehicle_energy_j=vehicle_energy,
+            vehicle_energy_j=fb.vehicle_energy_j,
         )
         self.angle, self.velocity, self.acceleration = handwheel_period(
             hw, held, th, w, motor, dt, self.params.substeps

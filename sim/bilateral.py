@@ -30,6 +30,7 @@ from controller_node.registry import make_controller
 from controller_node.road_port import new_vehicle_port
 from foundation.delay import delays_at, parse_delay
 from foundation.port_energy import PassivityMode, passivity_code
+from foundation.wave_variables import WAVE_IMPEDANCE_NMS, WAVE_SMOOTHING_S
 from handwheel_node.bilateral import new_operator_port
 from handwheel_node.core import parse_profile
 from handwheel_node.driver import DriverParams, grip_schedule
@@ -82,8 +83,8 @@ class BilateralSetup:
     handwheel: HandwheelParams = field(default_factory=HandwheelParams)
     feel: FeelParams = field(default_factory=FeelParams)
     passivity: PassivityMode = "tdpa"
-    wave_impedance_nms: float = 0.8  # b of foundation.wave_variables (its choice: docs/bilateral.md)
-    wave_smoothing_s: float = 0.06  # tau_r of its eq. (W5) (its choice: docs/bilateral.md)
+    wave_impedance_nms: float = WAVE_IMPEDANCE_NMS  # b of foundation.wave_variables
+    wave_smoothing_s: float = WAVE_SMOOTHING_S  # tau_r of its eq. (W5)
     preview: PreviewParams = field(default_factory=PreviewParams)
     rack_force: str = "thesis"  # "thesis": eq. dyn's disturbance; "single-track": wheel_node.road
     road: RoadParams = field(default_factory=RoadParams)

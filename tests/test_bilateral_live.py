@@ -8,6 +8,9 @@ the telemetry, and the record ``sbw demo --json`` judges (``sim.bilateral_live``
   port's energy stays non-negative, with ``none`` it goes negative (the negative control);
 - the vehicle's preview is eq. (A1)-(A2) of the echo, its horizon slewed so the reference never jumps; its rack
   observer and credit are the offline kernels';
+- with ``wave`` the vehicle joins the running channel at the hand-wheel's angle, its reference is eq. (W4) of
+  the forward wave the ports carry, and its feedback carries the backward wave of eq. (W3); a run never switches
+  into or out of ``wave``;
 - a telemetry window of ``TELEMETRY_PERIODS`` extreme periods fits a message;
 - ``live_result`` puts the wheel's truth on the hand-wheel's periods, the rack torque eq. dyn's at the plant's
   time, and leaves out the engagement's settling.
@@ -32,7 +35,8 @@ from foundation.messages import (
     WheelTelemetry,
 )
 from foundation.tdpa import road_credit
-from handwheel_node.bilateral_node import TELEMETRY_PERIODS, TelemetryRecord
+from foundation.wave_variables import WAVE_IMPEDANCE_NMS, WAVE_SMOOTHING_S, forward_wave, new_wave, wave_send
+from handwheel_node.bilateral_node import PORT_PERIODS, TELEMETRY_PERIODS, TelemetryRecord
 from handwheel_node.core import HandwheelCore
 from handwheel_node.driver import GRIPS, DriverParams, blend_grip, grip_at
 from handwheel_node.operator_loop import Feedback, OperatorLoop, OperatorParams, OperatorSample
@@ -101,6 +105,60 @@ def test_the_vehicle_previews_the_reference_over_the_echoed_age_without_a_jump()
     assert angles[-1] == pytest.approx(0.2 + age * 1.5)  # eq. (A2) once it has caught up
     port.on_port(HandwheelPort(seq=2, stamp_ns=2), 9 * NS)  # no echo in it (a restarted hand-wheel): a = 0
     assert port.measured_age_s == 0.0
+
+
+def test_a_run_switches_between_none_and_tdpa_but_never_into_or_out_of_wave():
+    for start, refused in (("tdpa", "wave"), ("none", "wave"), ("wave", "tdpa"), ("wave", "none")):
+        loop = OperatorLoop(HandwheelCore("hold"), OperatorParams(passivity=start))
+        with pytest.raises(ValueError, match="wave channel"):
+            loop.set_feel("light", refused, 0.5, t=1.0)
+        assert (loop.passivity, loop.grip_name, loop.feel.gain) == (start, "firm", 0.3)  # nothing changed
+    loop.set_feel("light", "wave", 0.5, t=1.0)
+    assert (loop.passivity, loop.grip_name, loop.feel.gain) == ("wave", "light", 0.5)
+
+
+def wave_port(seq: int, sender: np.ndarray, gain: float) -> HandwheelPort:
+    return HandwheelPort(
+        seq=seq, stamp_ns=seq, feel_gain=gain, passivity="wave", wave_integral=sender[0], wave_energy_j=sender[1]
+    )
+
+
+def test_the_vehicle_joins_a_running_wave_channel_and_tracks_the_hand_wheel_through_it():
+    """No road (g = 0), so no backward wave: f_h = b th_h' and u_h = sqrt(2b) th_h' (eq. W1-W2), and the road
+    wheel's reference x_v of eq. (W4) moves as the hand-wheel moved since the join, late by the rebuilding."""
+    b = WAVE_IMPEDANCE_NMS
+    sender, port = new_wave(), VehicleRoadPort()
+    angle = lambda t: 0.4 * math.sin(2.0 * min(t, 2.0))  # noqa: E731  moves, then holds still from 2 s
+    join_at, references = 500, []
+    for k in range(4000):
+        t = k * DT
+        velocity = (angle(t + DT) - angle(t)) / DT
+        if k >= join_at and k % PORT_PERIODS == 0:  # the vehicle side comes up at 0.5 s
+            port.on_port(wave_port(k, sender, gain=0.0), k * 1_000_000)  # the integral up to t, as angle(t)
+        wave_send(sender, forward_wave(b, b * velocity, velocity), DT)
+        if k >= join_at:
+            command = HandwheelCommand(seq=k + 1, stamp_ns=k + 1, angle_rad=angle(t), velocity_rad_s=velocity)
+            references.append(port.previewed(command, k * 1_000_000).angle_rad)
+    assert references[0] == angle(join_at * DT)  # joined where the hand-wheel was: no jump
+    assert np.max(np.abs(np.diff(references))) < 1.5 * 0.8 * DT * PORT_PERIODS  # and none later
+    assert references[-1] == pytest.approx(angle(4.0), abs=1e-6)  # caught up once it holds still
+    lag = np.array(references[: 1500 - join_at]) - np.array([angle(k * DT) for k in range(join_at, 1500)])
+    assert 0.0 < np.max(np.abs(lag)) < 0.8 * (WAVE_SMOOTHING_S + PORT_PERIODS * DT)  # late by about tau_r
+
+
+def test_the_vehicle_sends_the_rack_torques_backward_wave():
+    """eq. (W3): w_v = F / sqrt(2b), F = g d_hat, integrated over the intervals between references."""
+    b, gain, estimate = WAVE_IMPEDANCE_NMS, 0.5, 2.0
+    port = VehicleRoadPort()
+    port.on_port(wave_port(1, new_wave(), gain), 0)
+    port.estimate_nm = estimate  # d_hat, as the observer would hold it
+    command = HandwheelCommand(seq=1, stamp_ns=1)
+    for k in range(101):
+        port.previewed(command, k * 1_000_000)  # the first joins; 100 intervals of 1 ms follow
+    feedback = port.on_sample(WheelState(seq=1, stamp_ns=1), None, 0)
+    w = gain * estimate / math.sqrt(2.0 * b)
+    assert feedback.wave_integral == pytest.approx(100 * DT * w)
+    assert feedback.wave_energy_j == pytest.approx(100 * DT * 0.5 * w * w)
 
 
 def test_the_road_port_runs_the_offline_kernels_on_each_sample():
@@ -186,6 +244,7 @@ def test_the_consoles_feel_gauge_fills_towards_the_torques_sign_and_saturates():
 # -- live: the whole loop over real Zenoh and the delay relay -----------------------------------------------
 
 LIVE_S = 10.0
+WAVE_LIVE_S = 6.0  # the record from 2 s after engagement must hold the oscillation window (3 s) that judges it
 EACH_WAY = "const:0.1"
 FIDELITY_TARGET_PCT = 5.0  # the issue's targets, as benchmarks/bilateral.py checks them offline
 POSITION_TARGET_DEG = 1.0
@@ -194,11 +253,9 @@ SIDE_BY_SIDE = ("stable", "fidelity_rms_pct", "feel_rms_pct", "energy_min_j", "v
                 "dissipated_j", "rms_error_deg", "oscillation_rms_deg", "max_handwheel_deg")  # fmt: skip
 
 
-@pytest.mark.zenoh
-@pytest.mark.slow
-def test_live_at_100_ms_each_way_with_tdpa_beside_offline(ports, demo_runner):
-    """The live loop (the benchmark's vehicle: PID, the realistic actuator; the wheel's encoder) against its
-    offline run; both within the offline targets. The live record is judged from 2 s after engagement."""
+def live_beside_offline(demo_runner, ports, passivity: str, seconds: float) -> tuple[dict, dict, dict]:
+    """(the demo's JSON, its ``bilateral`` keys, the offline run's) at 100 ms each way: the benchmark's vehicle
+    (PID, the realistic actuator, the wheel's encoder), a firm grip; both printed side by side."""
     import json
     import subprocess
 
@@ -209,8 +266,8 @@ def test_live_at_100_ms_each_way_with_tdpa_beside_offline(ports, demo_runner):
     from wheel_node.actuator import ActuatorLimits
 
     relay_base = find_free_ports(4)[0]
-    args = ["--handwheel", "bilateral", "--passivity", "tdpa", "--driver", "firm", "--controller", "pid"]
-    args += ["--reference-net-delay", EACH_WAY, "--feedback-net-delay", EACH_WAY, "--duration", repr(LIVE_S)]
+    args = ["--handwheel", "bilateral", "--passivity", passivity, "--driver", "firm", "--controller", "pid"]
+    args += ["--reference-net-delay", EACH_WAY, "--feedback-net-delay", EACH_WAY, "--duration", repr(seconds)]
     args += ["--json", "--no-console", "--port-base", str(ports.base), "--relay-port-base", str(relay_base)]
     demo = demo_runner([*args, "--vehicle", unique_vehicle()])
     try:
@@ -221,8 +278,8 @@ def test_live_at_100_ms_each_way_with_tdpa_beside_offline(ports, demo_runner):
     result = json.loads(demo.stdout)
     live = result["bilateral"]
     setup = BilateralSetup(
-        duration_s=LIVE_S,
-        passivity="tdpa",
+        duration_s=seconds,
+        passivity=passivity,  # type: ignore[arg-type]
         driver=DriverParams("firm"),
         controller="pid",
         actuator=ActuatorLimits.realistic(),
@@ -230,7 +287,7 @@ def test_live_at_100_ms_each_way_with_tdpa_beside_offline(ports, demo_runner):
         delays=LinkDelays.each_way(EACH_WAY),
     )
     offline = bilateral_metrics(simulate_bilateral(setup)).as_dict()
-    print(f"\n{'100 ms each way, tdpa, firm grip':<24} {'live':>12} {'offline':>12}")
+    print(f"\n{'100 ms each way, ' + passivity + ', firm grip':<24} {'live':>12} {'offline':>12}")
     for key in SIDE_BY_SIDE:
         print(f"{key:<24} {_figure(live[key]):>12} {_figure(offline[key]):>12}")
     print(f"live: {live['periods']} periods over {live['span_s']:.1f} s; wheel deadline misses "
@@ -238,11 +295,34 @@ def test_live_at_100_ms_each_way_with_tdpa_beside_offline(ports, demo_runner):
     assert result["net_delay"]["relays"]["handwheel"]["down"] == EACH_WAY  # the feedback crossed the relay
     counters = result["node_status"]["handwheel"]["counters"]
     assert counters["e2e.feedback.ok"] > 1000 and counters["e2e.feedback.corrupt"] == 0
+    return result, live, offline
+
+
+@pytest.mark.zenoh
+@pytest.mark.slow
+def test_live_at_100_ms_each_way_with_tdpa_beside_offline(ports, demo_runner):
+    """The live loop against its offline run; both within the offline targets. The live record is judged from
+    2 s after engagement."""
+    _, live, offline = live_beside_offline(demo_runner, ports, "tdpa", LIVE_S)
     assert live["stable"], live["unstable_reason"]
     assert live["fidelity_rms_pct"] <= FIDELITY_TARGET_PCT
     assert live["rms_error_deg"] <= POSITION_TARGET_DEG
     assert live["energy_min_j"] >= ENERGY_FLOOR_J
     assert offline["stable"] and offline["rms_error_deg"] <= POSITION_TARGET_DEG
+
+
+@pytest.mark.zenoh
+@pytest.mark.slow
+def test_live_at_100_ms_each_way_with_wave_variables_beside_offline(ports, demo_runner):
+    """The wave channel live (its reference, its waves in the port and the feedback) against its offline run:
+    stable, the road port passive, as offline. The wave channel's compliance puts the road wheel behind the
+    hand-wheel, live and offline alike (docs/bilateral.md): its tracking is printed, not held to tdpa's target."""
+    result, live, offline = live_beside_offline(demo_runner, ports, "wave", WAVE_LIVE_S)
+    assert live["stable"], live["unstable_reason"]
+    assert live["energy_min_j"] >= ENERGY_FLOOR_J
+    assert offline["stable"] and offline["energy_min_j"] >= ENERGY_FLOOR_J
+    assert result["node_status"]["handwheel"]["state"] == "bilateral wave firm"
+    assert result["node_status"]["controller"]["counters"]["e2e.port.ok"] > 100  # the forward wave came
 
 
 def _figure(value: object) -> str:

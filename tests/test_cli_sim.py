@@ -122,12 +122,11 @@ def test_run_json_has_the_metrics(cli):
 
 def test_the_bilateral_choices_are_those_of_the_modules_that_define_them():
     from foundation import port_energy
-    from handwheel_node import driver, feel, operator_loop, wheel_model
+    from handwheel_node import driver, feel, wheel_model
     from sbw.cli import bilateral
     from sim.bilateral import RACK_FORCES
 
     assert bilateral.PASSIVITY_MODES == port_energy.PASSIVITY_MODES
-    assert bilateral.LIVE_PASSIVITY == operator_loop.LIVE_PASSIVITY
     assert bilateral.GRIP_NAMES == driver.GRIP_NAMES
     assert bilateral.FEEL_KINDS == feel.FEEL_KINDS
     assert tuple(wheel_model.DEVICES) == bilateral.DEVICES

@@ -21,7 +21,6 @@ HANDWHEEL_MODES = ("reference", "bilateral")
 # (``sbw --help`` stays fast, a wheel in front of a drive loads no simulation); tests/test_cli_sim.py holds
 # each equal to its module's.
 PASSIVITY_MODES = ("none", "tdpa", "wave")  # foundation.port_energy
-LIVE_PASSIVITY = ("none", "tdpa")  # handwheel_node.operator_loop
 GRIP_NAMES = ("hands-off", "light", "firm")  # handwheel_node.driver
 FEEL_KINDS = ("plain", "predictive")  # handwheel_node.feel
 DEVICES = ("production", "g923")  # handwheel_node.wheel_model
@@ -38,9 +37,9 @@ def add_handwheel_mode(p: argparse.ArgumentParser) -> None:
     )
 
 
-def add_operator_arguments(g: argparse._ArgumentGroup, passivity: tuple[str, ...] = PASSIVITY_MODES) -> None:
+def add_operator_arguments(g: argparse._ArgumentGroup) -> None:
     """The hand-wheel side's options: the passivity layer, the driver, the feel, the device."""
-    g.add_argument("--passivity", choices=passivity, default="tdpa", help="passivity layer (default tdpa)")
+    g.add_argument("--passivity", choices=PASSIVITY_MODES, default="tdpa", help="passivity layer (default tdpa)")
     g.add_argument("--driver", choices=GRIP_NAMES, default="firm", help="the driver's grip at the start")
     g.add_argument("--grip-change", action="append", default=[], metavar="T:GRIP", help="the grip becomes GRIP at T s")
     g.add_argument("--feel", choices=FEEL_KINDS, default="plain", help="plain or predictive feel (default plain)")

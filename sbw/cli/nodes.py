@@ -18,7 +18,7 @@ from pathlib import Path
 from foundation.can_settings import add_can_args
 from foundation.signals import ACTUATOR_TORQUE_LIMIT_NM
 from foundation.zenoh_settings import LOOPBACK, ROUTER_PORT, ZenohSettings, add_zenoh_args
-from sbw.cli.bilateral import HANDWHEEL_MODES, LIVE_PASSIVITY, add_handwheel_mode, add_operator_arguments
+from sbw.cli.bilateral import HANDWHEEL_MODES, add_handwheel_mode, add_operator_arguments
 
 CONTROLLERS = (
     "adaptive",
@@ -246,7 +246,7 @@ def handwheel_args(p: argparse.ArgumentParser) -> None:
     add_can_args(p)
     add_handwheel_mode(p)
     g = p.add_argument_group("bilateral (with --handwheel bilateral: the profile is the driver's intention)")
-    add_operator_arguments(g, LIVE_PASSIVITY)
+    add_operator_arguments(g)
     g.add_argument("--initial-angle", type=float, default=0.0, help="the hand-wheel's angle at the start, rad")
     add_e2e_arg(p)
 
