@@ -17,8 +17,9 @@ only to a relay that restarted (its uptime dropped); a profile the relay
 reports that the console did not send (set elsewhere) is shown in the control.
 The view settings (the car's speed, the steering ratio) go out as ConsoleView
 on .../console/view at start, on change and once a second, so a recording can
-draw the car on the path the console showed. The console may run on another
-machine than the nodes.
+draw the car on the path the console showed, and a wheel running the
+single-track road model (``sbw wheel --rack-force single-track``) takes the
+speed from it. The console may run on another machine than the nodes.
 
 Network delay (``--net-delay-path PATH=RELAY:DIRECTION``, one per path a relay
 carries; ``console.delay_control``): a profile and a magnitude per path, shown
@@ -91,6 +92,9 @@ TRAIL_POINTS = 600
 SETTING_APPLIED_S = 2.0  # a relay reports a new profile within 0.1 s; until this long after a send, wait for it
 INPUTS = {"wheel/telemetry": WheelTelemetry, "wheel/state": WheelState, "handwheel/command": HandwheelCommand}
 RELATIVE_TIME = {"x": {"time": False, "auto": True}, "y": {"auto": True}}  # seconds before now, not dates
+
+
+MAX_SPEED_KMH = 120.0  # the speed slider's end
 
 
 @dataclass
@@ -260,11 +264,12 @@ class Console:
         max_delay_ms: float = DEFAULT_MAX_DELAY_MS,
         full_rate: bool = False,
         bilateral: bool = False,
+        speed_kmh: float = 30.0,
     ) -> None:
         self.server, self.session, self.keys, self.selection = server, session, keys, selection
         self.rate_hz = rate_hz
         self.delay_paths, self.max_delay_ms = delay_paths, max_delay_ms
-        self.requests = Requests()
+        self.requests = Requests(speed_kmh=speed_kmh)
         self.bicycle = Bicycle(bicycle)
         self.plots_data = RollingPlots(rate_hz=rate_hz)
         self.scene = Scene(server, self.bicycle)
@@ -307,7 +312,9 @@ class Console:
             self.profile = gui.add_dropdown(
                 "Profile", options=PROFILE_CHOICES, initial_value=_profile_choice(self.selection.profile)
             )
-            self.speed = gui.add_slider("Speed (km/h)", min=0.0, max=120.0, step=1.0, initial_value=req.speed_kmh)
+            self.speed = gui.add_slider(
+                "Speed (km/h)", min=0.0, max=MAX_SPEED_KMH, step=1.0, initial_value=req.speed_kmh
+            )
         self.steer.on_update(lambda _: self._request(target_deg=self.steer.value))
         self.profile.on_update(lambda _: self._request(profile=self.profile.value))
         self.speed.on_update(lambda _: self._request(speed_kmh=self.speed.value))
@@ -646,6 +653,8 @@ def run(args: argparse.Namespace, stop: threading.Event) -> int:
     delay_paths = parse_delay_paths(args.net_delay_path)
     if not 0.0 < args.max_net_delay_ms < float("inf"):
         raise ValueError(f"--max-net-delay-ms must be positive, got {args.max_net_delay_ms}")
+    if not 0.0 <= args.speed <= MAX_SPEED_KMH:
+        raise ValueError(f"--speed must be within 0 and {MAX_SPEED_KMH:g} km/h, got {args.speed}")
     server = viser.ViserServer(host=args.host, port=args.port, verbose=False)
     try:
         if server.get_port() != args.port:
@@ -663,6 +672,7 @@ def run(args: argparse.Namespace, stop: threading.Event) -> int:
                 max_delay_ms=args.max_net_delay_ms,
                 full_rate=args.observe == "full",
                 bilateral=getattr(args, "handwheel", "reference") == "bilateral",
+                speed_kmh=args.speed,
             )
             io.log(f"open http://{args.host}:{server.get_port()}/")
             try:

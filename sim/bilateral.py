@@ -51,10 +51,8 @@ from sim.compiled_loop import kalman_arrays, reference_arrays
 from sim.network import new_line
 from wheel_node.actuator import ActuatorLimits, limit_value
 from wheel_node.plant import PlantParams, plant_coefficients
-from wheel_node.road import RoadParams, road_coefficients
+from wheel_node.road import RACK_FORCES, RoadParams, road_coefficients
 from wheel_node.sensor import EncoderParams
-
-RACK_FORCES = ("thesis", "single-track")
 
 
 @dataclass(frozen=True, slots=True)

@@ -7,7 +7,9 @@ the plant's time). ``live_result`` puts them on the hand-wheel's periods, as ``s
 the hand-wheel's columns as they are, the wheel's truth interpolated linearly at each period's instant
 (both nodes stamp with the machine's monotonic clock: ``sbw demo`` runs them on one machine; this is the
 evaluation's clock, no law reads it), and the true rack torque the wheel met then, the thesis's disturbance
-at the plant's time (``wheel_node.plant.disturbance``, eq. dyn; the live wheel runs the thesis's load).
+at the plant's time (``wheel_node.plant.disturbance``, eq. dyn) when the wheel runs the thesis's load; with the
+single-track road (``setup.rack_force``) the true rack torque is left NaN: the wheel's telemetry does not carry
+the road's torque (its status does, at 10 Hz), so the feel against it is not judged live.
 Periods outside the wheel's samples are left out, and so are those of the first ``ENGAGEMENT_SETTLE_S``.
 Nothing the record does not hold is made up: the law's reference, the applied torque and the lateral
 acceleration stay NaN (no metric reads them).
@@ -81,7 +83,9 @@ def live_result(
         wheel_angle=np.interp(at, stamps, [w.true_angle_rad for w in samples]),
         wheel_velocity=np.interp(at, stamps, [w.true_velocity_rad_s for w in samples]),
         reference_angle=nan,
-        rack_torque=np.array([disturbance(coefficients, float(t)) for t in plant_time]),
+        rack_torque=nan
+        if setup.rack_force != "thesis"
+        else np.array([disturbance(coefficients, float(t)) for t in plant_time]),
         rack_estimate=columns["sent_estimate"][inside] / setup.feel.gain if setup.feel.gain > 0.0 else nan,
         lateral_acceleration=nan,
         applied_torque=nan,

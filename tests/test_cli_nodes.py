@@ -46,6 +46,19 @@ def test_the_cli_offers_exactly_the_estimator_models() -> None:
     assert command[command.index("--estimator") + 1] == "disturbance"
 
 
+def test_the_demo_passes_the_rack_force_to_the_wheel_and_its_speed_to_the_console() -> None:
+    from sbw.demo.cluster import node_commands
+
+    parser = build_parser()
+    thesis = node_commands(parser.parse_args(["demo"]), (0.2, 512))
+    assert "--rack-force" not in thesis["wheel"] and "--speed" not in thesis["console"]  # every thesis run as it was
+    road = node_commands(parser.parse_args(["demo", "--rack-force", "single-track", "--speed", "50"]), (0.2, 512))
+    wheel, console = road["wheel"], road["console"]
+    assert wheel[wheel.index("--rack-force") + 1] == "single-track" and wheel[wheel.index("--speed") + 1] == "50.0"
+    assert console[console.index("--speed") + 1] == "50.0"  # the console starts at the wheel's speed
+    assert parser.parse_args(["wheel"]).rack_force == "thesis"
+
+
 def test_the_demos_recorder_runs_real_time_below_every_node(tmp_path) -> None:
     from sbw.demo.cluster import recorder_command, recorder_priority
 

@@ -124,7 +124,7 @@ def test_the_bilateral_choices_are_those_of_the_modules_that_define_them():
     from foundation import port_energy
     from handwheel_node import driver, feel, wheel_model
     from sbw.cli import bilateral
-    from sim.bilateral import RACK_FORCES
+    from wheel_node.road import RACK_FORCES
 
     assert bilateral.PASSIVITY_MODES == port_energy.PASSIVITY_MODES
     assert bilateral.GRIP_NAMES == driver.GRIP_NAMES

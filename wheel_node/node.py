@@ -32,6 +32,13 @@ judge the error); and the controller's clock requests on
 .../clock/wheel/request, stamped on arrival in the subscriber callback (t2)
 and answered from the loop with a ClockReply (t3: just before it is sent;
 ``foundation.clock``).
+
+The rack force (``--rack-force``, ``--actuator sim`` only): the thesis's
+disturbance (the default), or the single-track road model at ``--speed``
+km/h (``wheel_node.simulated``), whose speed then follows the console's
+(``ConsoleView`` on .../console/view, a side input); the status then holds
+``road.speed_kmh``, ``road.lateral_acceleration_m_s2`` and
+``road.rack_torque_nm``.
 """
 
 from __future__ import annotations
@@ -40,6 +47,7 @@ import argparse
 import json
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -47,10 +55,11 @@ from foundation.can_settings import CanSettings
 from foundation.clock_server import answer
 from foundation.e2e import E2EParams
 from foundation.keys import Keys
-from foundation.messages import ArmCommand, ClockRequest, HandwheelCommand, TorqueCommand
+from foundation.messages import ArmCommand, ClockRequest, ConsoleView, HandwheelCommand, TorqueCommand
 from foundation.node import NodeIO, node_io
 from foundation.runtime import Cadence, RateKeeper, RollingStats, request_realtime
 from foundation.zenoh_io import (
+    Latest,
     ProtectedLatest,
     ProtectedPublisher,
     StampedLatest,
@@ -71,6 +80,8 @@ TELEMETRY_PERIOD_S = 0.02  # observers read the loop at 50 Hz (WheelTelemetry): 
 
 def build_link(args: argparse.Namespace, params: WheelParams):
     """The actuator of ``--actuator`` and its side of the loop; ValueError (a usage error) on bad settings."""
+    if args.actuator != "sim" and getattr(args, "rack_force", "thesis") != "thesis":
+        raise ValueError("--rack-force single-track needs the simulated plant (--actuator sim)")
     if args.actuator == "sim":  # the plant's simulation (and numba) only then
         from wheel_node.simulated import SimulatedLink, actuation_from_args
 
@@ -111,12 +122,15 @@ def thinned(settings: ZenohSettings, key: str, rate_hz: float) -> ZenohSettings:
 
 @dataclass
 class SideInputs:
-    """The wheel's low-rate inputs beside its loop: its own reference, the controller's clock requests."""
+    """The wheel's low-rate inputs beside its loop: its own reference, the controller's clock requests, and with
+    the single-track road model the console's speed."""
 
     reference_in: ProtectedLatest[HandwheelCommand] | None  # None: --reference-rate 0
     clock_in: StampedLatest
     clock_pub: object  # the ClockReply publisher
     clock_replies: int = 0
+    speed_in: Latest | None = None  # ConsoleView on .../console/view (None: the thesis's rack force)
+    set_speed: Callable[[float], float] | None = None  # the road model's, returning the speed it runs at
 
     def serve(self, core: WheelCore, io: NodeIO, now_ns: int) -> None:
         """Hand the newest reference to the core, answer the newest clock request (t3: now, as it is sent)."""
@@ -129,6 +143,10 @@ class SideInputs:
             self.clock_replies += 1
             reply = answer(request, asked[1], self.clock_replies, time.monotonic_ns())  # type: ignore[index]
             self.clock_pub.put(reply.encode())  # type: ignore[attr-defined]
+        if self.speed_in is not None and self.set_speed is not None:
+            view = io.decode(ConsoleView, self.speed_in.take())
+            if view is not None:
+                self.set_speed(view.speed_kmh)
 
     def reset(self) -> None:
         if self.reference_in is not None:
@@ -139,13 +157,19 @@ class SideInputs:
         return {**own, "clock_replies": self.clock_replies}
 
 
-def side_inputs(args: argparse.Namespace, io: NodeIO, keys: Keys, e2e: E2EParams, wake: threading.Event) -> SideInputs:
+def side_inputs(
+    args: argparse.Namespace, io: NodeIO, keys: Keys, e2e: E2EParams, wake: threading.Event, link
+) -> SideInputs:
     reference_in = None
     if args.reference_rate > 0.0:
         thin = replace(e2e, decimated=args.reference_rate < args.rate)
         _sub, reference_in = subscribe_protected(io.session, keys.handwheel_command, HandwheelCommand, thin)
     _clock_sub, clock_in = subscribe_stamped(io.session, keys.clock_request("wheel"), wake)
-    return SideInputs(reference_in, clock_in, control_publisher(io.session, keys.clock_reply("wheel")))
+    side = SideInputs(reference_in, clock_in, control_publisher(io.session, keys.clock_reply("wheel")))
+    if getattr(args, "rack_force", "thesis") == "single-track":  # build_link's: the simulated plant
+        _view_sub, side.speed_in = subscribe_latest(io.session, keys.console_view)
+        side.set_speed = link.actuation.set_speed
+    return side
 
 
 def run(args: argparse.Namespace, stop: threading.Event) -> int:
@@ -166,7 +190,7 @@ def run(args: argparse.Namespace, stop: threading.Event) -> int:
         wake = threading.Event()  # a torque command, a re-arm, a clock request or a drive's feedback
         _sub, torque_in = subscribe_protected(io.session, keys.torque_command, TorqueCommand, e2e, wake)
         _arm_sub, arm_in = subscribe_latest(io.session, keys.arm, wake)
-        side = side_inputs(args, io, keys, e2e, wake)
+        side = side_inputs(args, io, keys, e2e, wake, link)
         telemetry_pub = status_publisher(io.session, keys.wheel_telemetry)
         try:
             link.start(wake, args.drive_timeout)  # woken by the drive's feedback too

@@ -49,16 +49,17 @@ own damping, friction and end-stop kernels (``wheel_node.plant``).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import NamedTuple
 
 import numpy as np
 
 from foundation.jit import named_tuple_view, njit
-from wheel_node.plant import CoefficientsLike, as_coefficients, friction, stop_torque
+from wheel_node.plant import CoefficientsLike, PlantParams, PlantState, SbwPlant, as_coefficients, friction, stop_torque
 
 GRAVITY_M_S2 = 9.81
 MIN_SPEED_M_S = 1.0
+RACK_FORCES = ("thesis", "single-track")  # the plant's load: eq. dyn's disturbance, or this road's
 
 
 @dataclass(frozen=True, slots=True)
@@ -213,6 +214,14 @@ class RoadModel:
         self.packed = np.array(self.coefficients)
         self.reset()
 
+    def set_speed(self, speed_kmh: float) -> float:
+        """A new speed v from now on (the state v_y, r kept), at least ``MIN_SPEED_M_S``: the speed it runs at."""
+        speed = max(float(speed_kmh), MIN_SPEED_M_S * 3.6)
+        self.params = replace(self.params, speed_kmh=speed)
+        self.coefficients = road_coefficients(self.params)
+        self.packed[:] = self.coefficients
+        return speed
+
     def reset(self) -> None:
         self.lateral_velocity = 0.0
         self.yaw_rate = 0.0
@@ -230,6 +239,26 @@ class RoadModel:
             plant, self.packed, float(angle), float(velocity), self.lateral_velocity, self.yaw_rate, float(torque), dt
         )
         return th, w
+
+
+class RoadPlant(SbwPlant):
+    """Eq. ``dyn`` with the road's torque in place of the thesis's disturbance: ``SbwPlant``'s interface, each
+    ``step`` the RK4 of (th, th', v_y, r) (``RoadModel.step``), so an integrator of the plant runs either."""
+
+    def __init__(self, road: RoadModel, params: PlantParams | None = None, initial: PlantState | None = None) -> None:
+        self.road = road
+        super().__init__(params, initial)
+
+    def reset(self) -> None:
+        super().reset()
+        self.road.reset()
+
+    def disturbance(self, t: float) -> float:
+        """d_road in Nm at the current state (the road's load is the state's, not the time's)."""
+        return self.road.road_torque(self.angle)
+
+    def step(self, t: float, torque: float, dt: float) -> None:
+        self.angle, self.velocity = self.road.step(self.packed, self.angle, self.velocity, torque, dt)
 
 
 def steady_lateral_gain(p: RoadParams) -> float:

@@ -6,6 +6,11 @@ sub-step's angle and velocity, as a motor controller reads its rotor sensor); in
 state, the active short circuit of the motor, a pure damping torque tau = -c th'. Either goes
 through the actuator's torque and slew limits (``wheel_node.actuator``). The encoder
 (``wheel_node.sensor``) reads the true angle.
+
+The rack force (``--rack-force``): the thesis's time-varying disturbance of eq. ``dyn`` (the default,
+``SbwPlant``), or the single-track road model (``wheel_node.road.RoadPlant``, the RK4 of (th, th', v_y, r)
+at the same sub-steps) at a speed set at runtime (``set_speed``). Either is the plant whose ``step`` the
+sub-steps call, so the default's loop is exactly the thesis plant's.
 """
 
 from __future__ import annotations
@@ -20,6 +25,7 @@ from wheel_node.core import WheelCore, WheelParams
 from wheel_node.limiter import TravelLimiter, TravelLimits
 from wheel_node.plant import EndStop, PlantParams, PlantState, SbwPlant
 from wheel_node.plant import warm as warm_plant
+from wheel_node.road import RACK_FORCES, RoadModel, RoadParams, RoadPlant
 from wheel_node.sensor import Encoder, EncoderParams
 
 
@@ -49,6 +55,23 @@ class SimulatedActuation:
         self.encoder = encoder or Encoder()
         self.params = params or SimulationParams()
         self.time_s = 0.0
+
+    def set_speed(self, speed_kmh: float) -> float:
+        """The road model's speed from now on (``RoadModel.set_speed``); ValueError without the road model."""
+        if not isinstance(self.plant, RoadPlant):
+            raise ValueError("the wheel runs the thesis's rack force: it has no speed")
+        return self.plant.road.set_speed(speed_kmh)
+
+    def road_metrics(self) -> dict[str, float]:
+        """The road model's speed, lateral acceleration a_y and torque at the pinion now (none without it)."""
+        if not isinstance(self.plant, RoadPlant):
+            return {}
+        road, angle = self.plant.road, self.plant.angle
+        return {
+            "road.speed_kmh": road.params.speed_kmh,
+            "road.lateral_acceleration_m_s2": road.lateral_acceleration(angle),
+            "road.rack_torque_nm": road.road_torque(angle),
+        }
 
     @property
     def angle_rad(self) -> float:
@@ -104,6 +127,9 @@ def warm_kernels() -> None:
     warm_plant()
     Actuator(ActuatorLimits.realistic()).apply(1.0, 1e-3)
     Encoder().read(0.0)
+    road = SimulatedActuation(RoadPlant(RoadModel()))
+    road.advance(1e-3, 1.0, None)
+    road.road_metrics()
 
 
 def simulated_core(
@@ -125,16 +151,28 @@ def actuation_from_args(
     limits = ActuatorLimits.realistic() if args.torque_limit is None else ActuatorLimits(args.torque_limit, None)
     if args.no_actuator_limits:
         limits = ActuatorLimits()
-    plant = SbwPlant(
-        PlantParams(stribeck=args.stribeck, end_stop=None if args.no_end_stops else EndStop()),
-        PlantState(args.initial_angle, 0.0),
-    )
+    params = PlantParams(stribeck=args.stribeck, end_stop=None if args.no_end_stops else EndStop())
+    road = road_from_args(args)
+    initial = PlantState(args.initial_angle, 0.0)
+    plant = SbwPlant(params, initial) if road is None else RoadPlant(road, params, initial)
     if travel is not None and travel.angle_limit_rad >= plant.end_stop_rad:
         raise ValueError(
             f"--angle-limit {travel.angle_limit_rad} rad must be short of the end stop at {plant.end_stop_rad:.3f} rad"
         )
     encoder = EncoderParams(seed=args.seed) if counts_per_rev is None else EncoderParams(counts_per_rev, seed=args.seed)
     return SimulatedActuation(plant, Actuator(limits), Encoder(encoder))
+
+
+def road_from_args(args: argparse.Namespace) -> RoadModel | None:
+    """The road model of ``--rack-force single-track`` at ``--speed`` km/h (None: the thesis's rack force, and
+    for a command without the flags); ValueError on a speed the model refuses."""
+    rack_force = getattr(args, "rack_force", "thesis")
+    if rack_force not in RACK_FORCES:
+        raise ValueError(f"--rack-force must be one of {', '.join(RACK_FORCES)}, got {rack_force!r}")
+    if rack_force == "thesis":
+        return None
+    speed = getattr(args, "speed", None)
+    return RoadModel(RoadParams() if speed is None else RoadParams(speed_kmh=speed))
 
 
 class SimulatedLink:
@@ -164,7 +202,7 @@ class SimulatedLink:
         return None
 
     def metrics(self) -> dict[str, float]:
-        return {}
+        return self.actuation.road_metrics()
 
     def all_counters(self) -> dict[str, float]:
         return {}

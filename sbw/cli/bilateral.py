@@ -24,7 +24,7 @@ PASSIVITY_MODES = ("none", "tdpa", "wave")  # foundation.port_energy
 GRIP_NAMES = ("hands-off", "light", "firm")  # handwheel_node.driver
 FEEL_KINDS = ("plain", "predictive")  # handwheel_node.feel
 DEVICES = ("production", "g923")  # handwheel_node.wheel_model
-RACK_FORCES = ("thesis", "single-track")  # sim.bilateral
+RACK_FORCES = ("thesis", "single-track")  # wheel_node.road
 
 
 def add_handwheel_mode(p: argparse.ArgumentParser) -> None:
@@ -47,6 +47,17 @@ def add_operator_arguments(g: argparse._ArgumentGroup) -> None:
     g.add_argument("--device", choices=DEVICES, default="production", help="the hand-wheel (motor limit)")
 
 
+def add_rack_force_arguments(g: argparse.ArgumentParser | argparse._ArgumentGroup) -> None:
+    """The plant's load: the thesis's disturbance or the single-track road model at a speed."""
+    g.add_argument(
+        "--rack-force",
+        choices=RACK_FORCES,
+        default="thesis",
+        help="the plant's load: thesis (eq. dyn's disturbance, default) or single-track (the road model at --speed)",
+    )
+    g.add_argument("--speed", type=float, default=None, help="the road model's speed in km/h (default 30)")
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The bilateral options of ``sbw sim run`` (ignored by ``--handwheel reference``)."""
 
@@ -57,8 +68,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--intention", default=None, help="the driver's intended angle, a hand-wheel profile (default sine:A:W)"
     )
     g.add_argument("--intention-hold", type=float, default=None, metavar="S", help="hold the wheel still from S s")
-    g.add_argument("--rack-force", choices=RACK_FORCES, default="thesis", help="the plant's load (default thesis)")
-    g.add_argument("--speed", type=float, default=None, help="the road model's speed in km/h (default 30)")
+    add_rack_force_arguments(g)
     g.add_argument("--reference-delay", default="none", help=f"hand-wheel -> vehicle {DELAY_HELP}")
     g.add_argument("--feedback-delay", default="none", help="vehicle -> hand-wheel delay profile (same forms)")
     g.add_argument("--wave-impedance", type=float, default=None, help="b of the wave variables, Nm s/rad")
@@ -160,6 +170,7 @@ def live_bilateral(args: argparse.Namespace, snap: Any) -> dict[str, Any]:
         handwheel=operator.handwheel,
         feel=operator.feel,
         passivity=operator.passivity,
+        rack_force=args.rack_force,
         controller=args.controller,
         initial_angle_rad=args.initial_angle,
     )
@@ -169,7 +180,8 @@ def live_bilateral(args: argparse.Namespace, snap: Any) -> dict[str, Any]:
         metrics = {"stable": False, "unstable_reason": f"no bilateral record: {exc}"}
     periods = [t for w in snap.handwheel for t in w.time_s]
     span = {"periods": len(periods), "span_s": max(periods) - min(periods) if periods else 0.0}
-    return finite({"handwheel": "bilateral", "passivity": args.passivity, "driver": args.driver, **metrics, **span})
+    conditions = {"passivity": args.passivity, "driver": args.driver, "rack_force": args.rack_force}
+    return finite({"handwheel": "bilateral", **conditions, **metrics, **span})
 
 
 def text(p: dict[str, Any]) -> str:

@@ -39,7 +39,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from foundation.delay_grammar import DELAY_HELP
-from sbw.cli.bilateral import add_handwheel_mode, add_operator_arguments
+from sbw.cli.bilateral import add_handwheel_mode, add_operator_arguments, add_rack_force_arguments
 from sbw.cli.common import UsageError, emit
 from sbw.cli.nodes import (
     CONTROLLERS,
@@ -107,6 +107,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_handwheel_mode(p)
     b = p.add_argument_group("bilateral (with --handwheel bilateral: the profile is the driver's intention)")
     add_operator_arguments(b)
+    add_rack_force_arguments(p)  # the wheel's load; the speed is also the console's at the start
     p.add_argument("--record", type=Path, default=None, metavar="FILE.mcap", help="record the run to an MCAP file")
     g = p.add_argument_group("network delay (a relay on the link that carries the path; none given: no relay)")
     g.add_argument("--net-delay", metavar="PROFILE", help=f"command path, controller -> wheel: {DELAY_HELP}")

@@ -18,7 +18,7 @@ from pathlib import Path
 from foundation.can_settings import add_can_args
 from foundation.signals import ACTUATOR_TORQUE_LIMIT_NM
 from foundation.zenoh_settings import LOOPBACK, ROUTER_PORT, ZenohSettings, add_zenoh_args
-from sbw.cli.bilateral import HANDWHEEL_MODES, add_handwheel_mode, add_operator_arguments
+from sbw.cli.bilateral import HANDWHEEL_MODES, add_handwheel_mode, add_operator_arguments, add_rack_force_arguments
 
 CONTROLLERS = (
     "adaptive",
@@ -109,6 +109,7 @@ def wheel_args(p: argparse.ArgumentParser) -> None:
         help="sim: the plant simulated in this process; canopen: a CiA 402 drive on a CAN bus (default sim)",
     )
     plant_args(p)
+    add_rack_force_arguments(p)  # --actuator sim: the load the simulated plant meets
     add_drive_config_arg(p)
     p.add_argument(
         "--drive-timeout",
@@ -266,6 +267,7 @@ def console_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--preset", default="", help="its preset (artdc, arolc: tuned)")
     p.add_argument("--profile", default="sine", help="the profile the hand-wheel node starts with")
     p.add_argument("--steering-ratio", type=float, default=12.0, help="pinion : road-wheel angle (default 12)")
+    p.add_argument("--speed", type=float, default=30.0, help="the car's speed at the start, km/h (default 30)")
     p.add_argument("--rate", type=float, default=30.0, help="browser update rate in Hz (default 30)")
     p.add_argument(
         "--observe",
@@ -306,6 +308,7 @@ NODES: dict[str, tuple[str, Callable[[argparse.ArgumentParser], None], str]] = {
 def drive_sim_args(p: argparse.ArgumentParser) -> None:
     add_rt_priority_arg(p)
     plant_args(p)
+    add_rack_force_arguments(p)  # --actuator sim: the load the simulated plant meets
     add_drive_config_arg(p)
     add_can_args(p)
     p.add_argument(

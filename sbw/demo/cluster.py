@@ -124,6 +124,7 @@ def node_commands(
     wheel = ["wheel", "--rate", str(args.rate), "--initial-angle", str(args.initial_angle), *limits, *actuator]
     wheel += ["--playout-delay", repr(playout)] if playout else []
     wheel += ["--reference-rate", repr(args.wheel_reference_rate)]
+    wheel += rack_force_flags(args)
     wire = ["--wire", getattr(args, "wire", "binary")]
     estimation = ["--estimator", args.estimator, "--clock", args.clock]
     commands = {
@@ -137,6 +138,8 @@ def node_commands(
         control += ["--max-net-delay-ms", repr(round(max_s * 1e3, 3))] if paths else []
         console = ["console", "--port", str(args.console_port), *law, "--profile", args.profile]
         console += ["--observe", "full"] if full_rate_observers(args) else []
+        speed = getattr(args, "speed", None)
+        console += [] if speed is None else ["--speed", repr(speed)]
         commands["console"] = [*console, *control, *common]
     if bilateral(args):
         commands["controller"] += ["--handwheel", "bilateral"]
@@ -213,6 +216,13 @@ def running_demo(args: argparse.Namespace, plan: DemoPlan, log: TextIO | None = 
             codes.update(recorder.stop(timeout_s=RECORDER_STOP_S))
             if running is not None:
                 running.exit_codes = codes
+
+
+def rack_force_flags(args: argparse.Namespace) -> list[str]:
+    """The wheel's ``--rack-force`` and ``--speed`` of ``sbw demo`` (none: the thesis's load, as always)."""
+    rack_force, speed = getattr(args, "rack_force", "thesis"), getattr(args, "speed", None)
+    flags = [] if rack_force == "thesis" else ["--rack-force", rack_force]
+    return flags + ([] if speed is None else ["--speed", repr(speed)])
 
 
 def operator_flags(args: argparse.Namespace) -> list[str]:
