@@ -11,7 +11,8 @@ then moves over the period under the driver's arms. Settings: a ``HandwheelSetti
 intention (the profile) as in the reference mode, a ``FeelSetting`` on .../handwheel/feel the grip, the
 passivity layer and the feel gain. Every ``TELEMETRY_PERIODS`` periods the record of each goes out as a
 ``BilateralTelemetry`` on .../handwheel/telemetry (what the console plots and ``sbw demo --json`` judges); the
-status (10 Hz) holds the newest torques and each port's energy and dissipation.
+status (10 Hz) holds the newest torques, each port's energy and dissipation and the feel gain; its state names
+the passivity layer and the grip.
 """
 
 from __future__ import annotations
@@ -147,6 +148,7 @@ def bilateral_loop(args: argparse.Namespace, stop: threading.Event, core: Handwh
             telemetry_pub.put(record.close(now, operator).encode())
         if status.due():
             metrics = {name: value for name, value in sample._asdict().items() if name != "t" and math.isfinite(value)}
+            metrics["feel_gain"] = operator.feel.gain
             counters = {"published": seq, "ticks": rate.ticks, "deadline_misses": rate.misses}
             counters.update(feedback_in.counters("feedback"))
             state = f"bilateral {operator.passivity} {operator.grip_name}"
