@@ -69,6 +69,8 @@ INTEGRAL, ENERGY, WAVE_SLOTS = range(3)  # slots of a sender's or a receiver's s
 # eq. (W6)'s allowance, relative to the energy received: a wave the vehicle side sent at a constant delay needs
 # exactly the energy that arrived with it, which sums of squares reproduce only to round-off
 ROUND_OFF = 1e-12
+WAVE_IMPEDANCE_NMS = 0.8  # b, Nm s/rad: the channel's, on both ends (its choice: docs/bilateral.md)
+WAVE_SMOOTHING_S = 0.06  # tau_r of eq. (W5), each receiver's (its choice: docs/bilateral.md)
 
 
 def new_wave() -> np.ndarray:

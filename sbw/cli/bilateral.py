@@ -21,11 +21,10 @@ HANDWHEEL_MODES = ("reference", "bilateral")
 # (``sbw --help`` stays fast, a wheel in front of a drive loads no simulation); tests/test_cli_sim.py holds
 # each equal to its module's.
 PASSIVITY_MODES = ("none", "tdpa", "wave")  # foundation.port_energy
-LIVE_PASSIVITY = ("none", "tdpa")  # handwheel_node.operator_loop
 GRIP_NAMES = ("hands-off", "light", "firm")  # handwheel_node.driver
 FEEL_KINDS = ("plain", "predictive")  # handwheel_node.feel
 DEVICES = ("production", "g923")  # handwheel_node.wheel_model
-RACK_FORCES = ("thesis", "single-track")  # sim.bilateral
+RACK_FORCES = ("thesis", "single-track")  # wheel_node.road
 
 
 def add_handwheel_mode(p: argparse.ArgumentParser) -> None:
@@ -38,14 +37,25 @@ def add_handwheel_mode(p: argparse.ArgumentParser) -> None:
     )
 
 
-def add_operator_arguments(g: argparse._ArgumentGroup, passivity: tuple[str, ...] = PASSIVITY_MODES) -> None:
+def add_operator_arguments(g: argparse._ArgumentGroup) -> None:
     """The hand-wheel side's options: the passivity layer, the driver, the feel, the device."""
-    g.add_argument("--passivity", choices=passivity, default="tdpa", help="passivity layer (default tdpa)")
+    g.add_argument("--passivity", choices=PASSIVITY_MODES, default="tdpa", help="passivity layer (default tdpa)")
     g.add_argument("--driver", choices=GRIP_NAMES, default="firm", help="the driver's grip at the start")
     g.add_argument("--grip-change", action="append", default=[], metavar="T:GRIP", help="the grip becomes GRIP at T s")
     g.add_argument("--feel", choices=FEEL_KINDS, default="plain", help="plain or predictive feel (default plain)")
     g.add_argument("--feel-gain", type=float, default=None, help="g, the rack torque's scale in the feel")
     g.add_argument("--device", choices=DEVICES, default="production", help="the hand-wheel (motor limit)")
+
+
+def add_rack_force_arguments(g: argparse.ArgumentParser | argparse._ArgumentGroup) -> None:
+    """The plant's load: the thesis's disturbance or the single-track road model at a speed."""
+    g.add_argument(
+        "--rack-force",
+        choices=RACK_FORCES,
+        default="thesis",
+        help="the plant's load: thesis (eq. dyn's disturbance, default) or single-track (the road model at --speed)",
+    )
+    g.add_argument("--speed", type=float, default=None, help="the road model's speed in km/h (default 30)")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -58,8 +68,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--intention", default=None, help="the driver's intended angle, a hand-wheel profile (default sine:A:W)"
     )
     g.add_argument("--intention-hold", type=float, default=None, metavar="S", help="hold the wheel still from S s")
-    g.add_argument("--rack-force", choices=RACK_FORCES, default="thesis", help="the plant's load (default thesis)")
-    g.add_argument("--speed", type=float, default=None, help="the road model's speed in km/h (default 30)")
+    add_rack_force_arguments(g)
     g.add_argument("--reference-delay", default="none", help=f"hand-wheel -> vehicle {DELAY_HELP}")
     g.add_argument("--feedback-delay", default="none", help="vehicle -> hand-wheel delay profile (same forms)")
     g.add_argument("--wave-impedance", type=float, default=None, help="b of the wave variables, Nm s/rad")
@@ -161,6 +170,7 @@ def live_bilateral(args: argparse.Namespace, snap: Any) -> dict[str, Any]:
         handwheel=operator.handwheel,
         feel=operator.feel,
         passivity=operator.passivity,
+        rack_force=args.rack_force,
         controller=args.controller,
         initial_angle_rad=args.initial_angle,
     )
@@ -170,7 +180,8 @@ def live_bilateral(args: argparse.Namespace, snap: Any) -> dict[str, Any]:
         metrics = {"stable": False, "unstable_reason": f"no bilateral record: {exc}"}
     periods = [t for w in snap.handwheel for t in w.time_s]
     span = {"periods": len(periods), "span_s": max(periods) - min(periods) if periods else 0.0}
-    return finite({"handwheel": "bilateral", "passivity": args.passivity, "driver": args.driver, **metrics, **span})
+    conditions = {"passivity": args.passivity, "driver": args.driver, "rack_force": args.rack_force}
+    return finite({"handwheel": "bilateral", **conditions, **metrics, **span})
 
 
 def text(p: dict[str, Any]) -> str:
