@@ -23,6 +23,7 @@ import pytest
 from sbw.demo.launcher import node_settings
 from tests.support.browser_driver import (
     choose,
+    chromium,
     console_page,
     label,
     missing_browser,
@@ -73,8 +74,15 @@ def vehicle(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict]:
 
 
 @pytest.fixture(scope="module")
-def page(vehicle: dict) -> Iterator[object]:
-    with console_page(vehicle["url"]) as page:
+def browser() -> Iterator[object]:
+    """One headless Chromium for the module's pages (Playwright's sync API runs one at a time in a thread)."""
+    with chromium() as launched:
+        yield launched
+
+
+@pytest.fixture(scope="module")
+def page(vehicle: dict, browser: object) -> Iterator[object]:
+    with console_page(vehicle["url"], browser=browser) as page:
         yield page
 
 
@@ -133,7 +141,7 @@ FEEL_GAIN = 0.5  # from the run's 0.3
 FEEL_PLOT = "torque at the hand-wheel (Nm)"
 
 
-def test_the_road_feel_panel_draws_and_sets_the_bilateral_hand_wheel(relayed_demo) -> None:
+def test_the_road_feel_panel_draws_and_sets_the_bilateral_hand_wheel(relayed_demo, browser) -> None:
     """``sbw demo --handwheel bilateral --passivity tdpa`` with its console: the panel plots the felt, driver and
     rack torques and shows the gauge, both moving with the run; the feel gain and the passivity layer changed in
     the page reach the hand-wheel node (its status), and its telemetry comes back to the panel."""
@@ -143,7 +151,7 @@ def test_the_road_feel_panel_draws_and_sets_the_bilateral_hand_wheel(relayed_dem
     demo.wait_engaged()
     status = demo.node_status("handwheel", lambda s: s.state == "bilateral tdpa firm")
     assert status.metrics["feel_gain"] != FEEL_GAIN
-    with console_page(f"http://127.0.0.1:{console_port}/") as page:
+    with console_page(f"http://127.0.0.1:{console_port}/", browser=browser) as page:
         for text in ("Grip", "Passivity", "Feel gain"):
             assert label(page, text).count() == 1, text  # type: ignore[attr-defined]
         plot = page.locator(".uplot", has_text=FEEL_PLOT)  # type: ignore[attr-defined]
