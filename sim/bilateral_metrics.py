@@ -9,7 +9,7 @@ stable            not diverged; the hand-wheel within its lock and the road whee
                   of at most ``OSCILLATION_LIMIT_DEG``: what is left is the loop's own motion
 fidelity_rms_pct  the road torque the motor rendered against the estimate it was made from (g d_hat of the
                   same feedback sample), RMS over the periods in which the road port's passivity controller
-                  (tdpa) or the wave's energy bound (wave, eq. W6) did not dissipate, in % of the estimate's peak
+                  (tdpa, wave) or the wave's energy bound (wave, eq. W6) did not dissipate, in % of its peak
 dissipating_pct   the share of periods left out of the fidelity: those in which the layer dissipated, in %
 feel_rms_pct      the rendered road torque against g times the true rack torque at the same instant, in % of
                   the latter's peak (the delay's cost, and the estimate's)

@@ -32,6 +32,17 @@ def conservative_samples(counters: dict[str, float]) -> tuple[float, float]:
     return conservative, conservative + counters["law.samples_predicting"]
 
 
+def why_conservative(law: dict, result: dict) -> str:
+    """What a failed check needs to say: the law's entries into its conservative mode by reason, its state, and
+    the loop delay the demo measured."""
+    entries = {k: v for k, v in law["counters"].items() if k.startswith("law.fallbacks_")}
+    relays = {name: s["metrics"] for name, s in result["node_status"].items() if name.startswith("netdelay")}
+    return (
+        f"law {law['state']!r} {law.get('detail', '')!r}, entries {entries}, loop delay {result['loop_delay_ms']}, "
+        f"relays {relays}"
+    )
+
+
 @pytest.mark.zenoh
 def test_predictor_tracks_live_without_injected_delay(cluster):
     observer = cluster.observer()
@@ -95,7 +106,7 @@ def test_predictor_tracks_live_through_100_ms_of_injected_command_delay(ports, d
     )
     assert result["loop_delay_ms"]["p50"] >= 100.0
     assert 100.0 <= m["gain.horizon_ms"] < 120.0  # the relay's 100 ms + the loopback's own
-    assert law["state"] == "predictor" and answered > 3000 and conservative == 0.0
+    assert law["state"] == "predictor" and answered > 3000 and conservative == 0.0, why_conservative(law, result)
     assert 40.0 < m["clock.offset_ms"] <= m["clock.error_bound_ms"]  # half the asymmetry, within its bound
     assert result["rms_error_deg"] <= 5.0 and result["samples"] > 3000
 
@@ -107,12 +118,12 @@ def test_predictor_measures_the_wheels_clock_through_a_100_ms_round_trip(ports, 
     200 ms loop throughout and tracks within the sweep's 5 deg, measured from 3 s after the loop closed (as
     ``benchmarks/predictor_live.py`` does: the exchange needs a few round trips before its offset holds)."""
     delays = ("--net-delay", "const:0.1", "--sensor-net-delay", "const:0.1", "--settle", "3")
-    result, _, m, conservative, answered = demo_law(ports, demo_runner, *delays)
+    result, law, m, conservative, answered = demo_law(ports, demo_runner, *delays)
     print(
         f"\npredictor live, 100 ms each way: RMS {result['rms_error_deg']:.3f} deg, horizon {m['gain.horizon_ms']:.1f} "
         f"ms, clock offset {m['clock.offset_ms']:+.3f} ms, round trip {m['clock.round_trip_ms']:.1f} ms"
     )
     assert 200.0 <= m["clock.round_trip_ms"] < 220.0 and abs(m["clock.offset_ms"]) < 1.0
-    assert 200.0 <= m["gain.horizon_ms"] < 230.0
-    assert answered > 3000 and conservative == 0.0
+    assert 200.0 <= m["gain.horizon_ms"] < 230.0, why_conservative(law, result)
+    assert answered > 3000 and conservative == 0.0, why_conservative(law, result)
     assert result["rms_error_deg"] <= 5.0 and result["samples"] > 3000
