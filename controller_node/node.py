@@ -98,6 +98,7 @@ def run(args: argparse.Namespace, stop: threading.Event) -> int:
         compute_us = RollingStats()
         status = Cadence(0.1)
         selection_error = ""
+        law_condition = ""  # the law's own word on its mode (a predictor's conservative mode and why), logged on change
         while not stop.is_set():
             wake.wait(0.05)
             wake.clear()
@@ -135,6 +136,11 @@ def run(args: argparse.Namespace, stop: threading.Event) -> int:
                 if request is not None:
                     clock_pub.put(request.encode())
             if status.due():
+                law_status = core.law.status()
+                if core.law.condition() != law_condition:
+                    law_condition = core.law.condition()
+                    level = "warning" if law_condition else "info"
+                    io.log(f"{core.controller_name}: {law_status or 'normal operation'}", level)
                 commanding = core.commanding(now)
                 p50, p99, _ = compute_us.summary()
                 io.publish_status(
@@ -156,6 +162,6 @@ def run(args: argparse.Namespace, stop: threading.Event) -> int:
                         **{f"law.{k}": v for k, v in core.law.counters().items()},
                         **({} if road is None else road.counters()),
                     },
-                    detail="; ".join(x for x in (core.stop_reason(now), core.law.status(), selection_error) if x),
+                    detail="; ".join(x for x in (core.stop_reason(now), law_status, selection_error) if x),
                 )
     return 0

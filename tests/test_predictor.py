@@ -413,3 +413,6 @@ def test_controller_core_reports_a_delay_beyond_range_in_the_law_status():
         assert core.on_state(state, k * 1_000_000 + 100_000) is not None
     assert core.law.gains()["mode"] == 1.0
     assert "delay 1300 ms beyond 1000 ms" in core.law.status()
+    assert core.law.condition() == "conservative 1"  # the mode and its reason, without the figure the node logs
+    core.law.reset()
+    assert core.law.condition() == core.law.status() == ""

@@ -125,6 +125,10 @@ class ControlLaw(ABC):
         """A short note on the law's condition for the node's status ("" when all is normal)."""
         return ""
 
+    def condition(self) -> str:
+        """What ``status`` is about, without its figures ("" when all is normal): the node logs each change."""
+        return ""
+
     def counters(self) -> dict[str, int]:
         """Cumulative counts of the law's own events since its reset, by name, for the node's status ({}: none)."""
         return {}

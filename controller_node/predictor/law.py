@@ -288,6 +288,10 @@ class PredictorController(ControlLaw):
     def status(self) -> str:
         return self.reason
 
+    def condition(self) -> str:
+        """The conservative mode and its reason's code ("" predicting)."""
+        return "" if self.mode != MODE_FALLBACK else f"conservative {int(self.scalars[S_REASON])}"
+
     def counters(self) -> dict[str, int]:
         """Samples answered predicting and in the conservative mode, entries into it by reason (since a reset)."""
         return {name: int(self.scalars[slot]) for name, slot in COUNTER_SLOTS.items()}
