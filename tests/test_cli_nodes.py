@@ -51,7 +51,7 @@ def test_the_demo_passes_the_rack_force_to_the_wheel_and_its_speed_to_the_consol
 
     parser = build_parser()
     thesis = node_commands(parser.parse_args(["demo"]), (0.2, 512))
-    assert "--rack-force" not in thesis["wheel"] and "--speed" not in thesis["console"]  # every thesis run as it was
+    assert "--rack-force" not in thesis["wheel"] and "--speed" not in thesis["console"]  # a thesis run: neither flag
     road = node_commands(parser.parse_args(["demo", "--rack-force", "single-track", "--speed", "50"]), (0.2, 512))
     wheel, console = road["wheel"], road["console"]
     assert wheel[wheel.index("--rack-force") + 1] == "single-track" and wheel[wheel.index("--speed") + 1] == "50.0"
