@@ -105,17 +105,23 @@ def matrix(quick: bool, modes: tuple[str, ...] = MODES, **changes: object) -> li
     return rows
 
 
-def wave_impedance_trade(quick: bool) -> list[dict[str, Any]]:
+def returns_to_150ms(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The rows with a hands-off return, at delays up to ``RETURN_DELAY_S`` each way (targets 3)."""
+    return [r for r in rows if r["return_overshoot_deg"] is not None and r["delay_ms"] <= 1e3 * RETURN_DELAY_S]
+
+
+def wave_impedance_trade(quick: bool, rows_at_default: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """The wave layer's worst fidelity and hands-off return (to 150 ms) per impedance b, on the whole matrix: the
     wave's damping b th_h' saturates the motor in a fast release (fidelity), a smaller b lets a released wheel
-    overshoot (return)."""
+    overshoot (return). ``rows_at_default``: the matrix's wave rows, the default b's (not run again)."""
     out = []
+    default = BilateralSetup().wave_impedance_nms
     for b in WAVE_IMPEDANCES:
-        rows = matrix(quick, ("wave",), wave_impedance_nms=b)
-        returns = [r for r in rows if r["return_overshoot_deg"] is not None and r["delay_ms"] <= 1e3 * RETURN_DELAY_S]
+        rows = rows_at_default if b == default else matrix(quick, ("wave",), wave_impedance_nms=b)
+        returns = returns_to_150ms(rows)
         out.append({
             "wave_impedance_nms": b,
-            "default": b == BilateralSetup().wave_impedance_nms,
+            "default": b == default,
             "fidelity_worst_pct": worst([r["fidelity_rms_pct"] for r in rows]),
             "return_overshoot_worst_deg": worst([r["return_overshoot_deg"] for r in returns]),
             "return_settle_worst_s": worst([r["return_settle_s"] for r in returns]),
@@ -222,10 +228,7 @@ def measure(quick: bool) -> tuple[dict[str, Any], list[Target]]:
             )
         )
     for mode in layered:
-        returns = [
-            r for r in selected(rows, (mode,))
-            if r["return_overshoot_deg"] is not None and r["delay_ms"] <= 1e3 * RETURN_DELAY_S
-        ]  # fmt: skip
+        returns = returns_to_150ms(selected(rows, (mode,)))
         targets.append(
             Target(
                 f"{mode}: hands-off return overshoot, to 150 ms",
@@ -288,7 +291,7 @@ def measure(quick: bool) -> tuple[dict[str, Any], list[Target]]:
         "feel_per_delay": feel,
         "z_width": z_width(),
         "weave_100kmh": weave_table(),
-        "wave_impedance": wave_impedance_trade(quick),
+        "wave_impedance": wave_impedance_trade(quick, selected(rows, ("wave",))),
         "matrix": rows,
     }
     return figures, targets
