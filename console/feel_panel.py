@@ -20,6 +20,7 @@ import numpy as np
 import viser
 import zenoh
 
+from console.plots import add_time_plot
 from foundation.keys import Keys
 from foundation.messages import BilateralTelemetry, FeelSetting, MessageError
 
@@ -27,6 +28,7 @@ GRIP_CHOICES = ("firm", "light", "hands-off")  # handwheel_node.driver.GRIPS
 PASSIVITY_CHOICES = ("tdpa", "none")  # what a run switches between (handwheel_node.operator_loop.runtime_passivity)
 WAVE_CHOICES = ("wave",)  # a wave run's only layer
 SERIES = ("felt_road_nm", "driver_torque_nm", "sent_estimate_nm")
+PLOT_SERIES = (("felt", "red"), ("driver", "blue"), ("rack (g d_hat)", "green"))  # SERIES' labels and colours
 GAUGE_CELLS = 20
 GAUGE_FULL_NM = 8.0  # the production hand-wheel's motor limit (handwheel_node.wheel_model.DEVICES)
 
@@ -64,19 +66,7 @@ class FeelPanel:
             self.passivity = gui.add_dropdown("Passivity", options=PASSIVITY_CHOICES, initial_value="tdpa")
             self.gain = gui.add_slider("Feel gain", min=0.0, max=1.0, step=0.05, initial_value=0.3)
             self.text = gui.add_markdown("waiting for the hand-wheel's telemetry")
-            x = np.linspace(-window_s, 0.0, 2)
-            self.plot = gui.add_uplot(
-                data=(x, *(np.zeros_like(x) for _ in SERIES)),
-                scales={"x": {"time": False, "auto": True}, "y": {"auto": True}},  # type: ignore[dict-item]
-                aspect=2.2,
-                title="torque at the hand-wheel (Nm)",
-                series=(
-                    viser.uplot.Series(label="t (s)"),
-                    viser.uplot.Series(label="felt", stroke="red", width=2),
-                    viser.uplot.Series(label="driver", stroke="blue", width=2),
-                    viser.uplot.Series(label="rack (g d_hat)", stroke="green", width=2),
-                ),
-            )
+            self.plot = add_time_plot(gui, "torque at the hand-wheel (Nm)", window_s, PLOT_SERIES, 2.2)
         self._changed = False
         self._adopted = False  # the controls hold the hand-wheel's settings (its first telemetry)
         for handle in (self.grip, self.passivity, self.gain):

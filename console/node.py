@@ -71,6 +71,7 @@ from console.model import (
     artdc_bound_ms,
     status_markdown,
 )
+from console.plots import add_time_plot
 from controller_node.registry import default_params, make_params, resolve_gains
 from foundation.e2e import decode_on_key
 from foundation.keys import Keys
@@ -91,9 +92,6 @@ RACK_VISUAL_SCALE = 20.0  # the rack moves i_rc * th = 8 mm per rad: drawn 20x l
 TRAIL_POINTS = 600
 SETTING_APPLIED_S = 2.0  # a relay reports a new profile within 0.1 s; until this long after a send, wait for it
 INPUTS = {"wheel/telemetry": WheelTelemetry, "wheel/state": WheelState, "handwheel/command": HandwheelCommand}
-RELATIVE_TIME = {"x": {"time": False, "auto": True}, "y": {"auto": True}}  # seconds before now, not dates
-
-
 MAX_SPEED_KMH = 120.0  # the speed slider's end
 
 
@@ -341,19 +339,8 @@ class Console:
             self.arm_button = gui.add_button("Re-arm", hint="clear a latched safety trip (wheel and controller)")
         self.arm_button.on_click(lambda _: self._request(arm=True))
         with gui.add_folder("Plots"):
-            x = np.linspace(-self.plots_data.window_s, 0.0, 2)
-            zero = np.zeros_like(x)
-            self.plot_angle = gui.add_uplot(
-                data=(x, zero, zero),
-                scales=RELATIVE_TIME,
-                aspect=2.2,
-                title="angle (deg)",
-                series=(
-                    viser.uplot.Series(label="t (s)"),
-                    viser.uplot.Series(label="command", stroke="red", width=2),
-                    viser.uplot.Series(label="measured", stroke="blue", width=2),
-                ),
-            )
+            window = self.plots_data.window_s
+            self.plot_angle = add_time_plot(gui, "angle (deg)", window, (("command", "red"), ("measured", "blue")), 2.2)
             self.plot_error = self._single_plot("tracking error (deg)", "error", "purple")
             self.plot_torque = self._single_plot("torque (Nm)", "torque", "green")
             self.plot_delay = self._single_plot("loop delay (ms)", "delay", "orange")
@@ -385,14 +372,7 @@ class Console:
                 magnitude.on_update(lambda _, p=path.path: self._request(delay=(p, "magnitude")))
 
     def _single_plot(self, title: str, label: str, color: str) -> viser.GuiUplotHandle:
-        x = np.linspace(-self.plots_data.window_s, 0.0, 2)
-        return self.server.gui.add_uplot(
-            data=(x, np.zeros_like(x)),
-            scales=RELATIVE_TIME,
-            aspect=3.0,
-            title=title,
-            series=(viser.uplot.Series(label="t (s)"), viser.uplot.Series(label=label, stroke=color, width=2)),
-        )
+        return add_time_plot(self.server.gui, title, self.plots_data.window_s, ((label, color),), 3.0)
 
     def _request(
         self,

@@ -60,6 +60,7 @@ ADAPTERS = frozenset(
         "netdelay.node",
         "console.node",
         "console.feel_panel",
+        "console.plots",  # viser's charts
         "console",
         "recording.tap",
         "recording.recorder",
