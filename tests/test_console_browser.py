@@ -1,5 +1,5 @@
-"""The operator console in a real headless Chromium: the page, steering from it, switching the law, and the
-road-feel panel of a bilateral hand-wheel (on ``sbw demo --handwheel bilateral``).
+"""The operator console in a real headless Chromium: the page, steering from it, switching the law (the road-feel
+panel of a bilateral hand-wheel: tests/test_feel_panel_browser.py).
 
 The nodes and the console run as separate processes over Zenoh on loopback;
 the test watches the vehicle with its own Zenoh session, so each check is on
@@ -23,7 +23,6 @@ import pytest
 from sbw.demo.launcher import node_settings
 from tests.support.browser_driver import (
     choose,
-    chromium,
     console_page,
     label,
     missing_browser,
@@ -32,7 +31,6 @@ from tests.support.browser_driver import (
     wait_until,
 )
 from tests.support.processes import Cluster, find_free_ports
-from tests.support.relayed_demo import LiveDemo
 
 pytestmark = [pytest.mark.browser, pytest.mark.zenoh, pytest.mark.slow]
 if (why := missing_browser()) is not None:
@@ -74,15 +72,8 @@ def vehicle(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict]:
 
 
 @pytest.fixture(scope="module")
-def browser() -> Iterator[object]:
-    """One headless Chromium for the module's pages (Playwright's sync API runs one at a time in a thread)."""
-    with chromium() as launched:
-        yield launched
-
-
-@pytest.fixture(scope="module")
-def page(vehicle: dict, browser: object) -> Iterator[object]:
-    with console_page(vehicle["url"], browser=browser) as page:
+def page(vehicle: dict) -> Iterator[object]:
+    with console_page(vehicle["url"]) as page:
         yield page
 
 
@@ -135,40 +126,3 @@ def test_switching_the_law_in_the_browser_changes_the_controller_node(page: obje
     status = observer.status("controller")
     assert status.counters["switches"] == switches + 1
     assert status.metrics["gain.gamma0"] > 0.0  # ARTDC's own adaptive gains are reported
-
-
-FEEL_GAIN = 0.5  # from the run's 0.3
-FEEL_PLOT = "torque at the hand-wheel (Nm)"
-
-
-def test_the_road_feel_panel_draws_and_sets_the_bilateral_hand_wheel(relayed_demo, browser) -> None:
-    """``sbw demo --handwheel bilateral --passivity tdpa`` with its console: the panel plots the felt, driver and
-    rack torques and shows the gauge, both moving with the run; the feel gain and the passivity layer changed in
-    the page reach the hand-wheel node (its status), and its telemetry comes back to the panel."""
-    console_port = find_free_ports(1)[0]
-    bilateral = ["--handwheel", "bilateral", "--passivity", "tdpa"]
-    demo: LiveDemo = relayed_demo("p2p", ["--rate", str(LOOP_RATE_HZ), *bilateral], console_port=console_port)
-    demo.wait_engaged()
-    status = demo.node_status("handwheel", lambda s: s.state == "bilateral tdpa firm")
-    assert status.metrics["feel_gain"] != FEEL_GAIN
-    with console_page(f"http://127.0.0.1:{console_port}/", browser=browser) as page:
-        for text in ("Grip", "Passivity", "Feel gain"):
-            assert label(page, text).count() == 1, text  # type: ignore[attr-defined]
-        plot = page.locator(".uplot", has_text=FEEL_PLOT)  # type: ignore[attr-defined]
-        for series in ("felt", "driver", "rack (g d_hat)"):
-            assert plot.get_by_text(series, exact=True).count() >= 1, series
-        readout = page.locator("p", has_text="passivity tdpa").first  # type: ignore[attr-defined]
-        readout.wait_for(timeout=30_000)  # the hand-wheel's telemetry reached the panel
-        first, drawn = readout.inner_text(), plot.screenshot()
-        assert "hands on (firm grip)" in first and "felt" in first and "Nm" in first
-        assert wait_until(lambda: readout.inner_text() != first, 10.0), "the gauge does not move"
-        assert wait_until(lambda: plot.screenshot() != drawn, 10.0), "the plot does not move"
-        set_slider(page, "Feel gain", FEEL_GAIN)
-        choose(page, "Passivity", "none")
-        status = demo.node_status(
-            "handwheel", lambda s: s.state == "bilateral none firm" and s.metrics["feel_gain"] == FEEL_GAIN, 30.0
-        )
-        shown = f"passivity none, feel gain {FEEL_GAIN:g}"
-        page.get_by_text(shown, exact=False).first.wait_for(timeout=30_000)  # type: ignore[attr-defined]
-    assert status.detail == ""  # applied, none refused
-    print(f"\nfeel panel: {first!r}; the hand-wheel then ran {status.state!r}, gain {status.metrics['feel_gain']}")
